@@ -1,0 +1,55 @@
+"""The envelope every bus message shares, and the validated array types the messages are built of."""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+"""A float that is neither NaN nor infinite."""
+
+MAX_FEATURES = 64
+MAX_DOF = 24
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Quat = Annotated[list[Finite], Field(min_length=4, max_length=4, description="unit quaternion, x y z w")]
+Point = Annotated[list[Finite], Field(min_length=2, max_length=3, description="position in the world frame, m")]
+
+
+def now_ns() -> int:
+    return time.time_ns()
+
+
+class Message(BaseModel):
+    """Base of every bus message.
+
+    Each subclass declares `kind: Literal["dlo.<Name>/v<version>"]` with that default, so the name and the
+    version travel in the JSON and any client, in any language, can tell messages apart.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    stamp_ns: int = Field(default_factory=now_ns, ge=0, description="publish time, ns since the Unix epoch")
+
+    @classmethod
+    def schema_id(cls) -> str:
+        return cls.model_fields["kind"].default
+
+    def to_json_bytes(self) -> bytes:
+        return self.model_dump_json().encode()
+
+    @classmethod
+    def from_json_bytes(cls, data: bytes):
+        return cls.model_validate_json(data)
+
+
+def same_shape(rows: list[list[float]], width: int | None = None) -> int:
+    """Width shared by every row; raises ValueError when rows differ or differ from `width`."""
+    widths = {len(r) for r in rows}
+    if len(widths) > 1:
+        raise ValueError(f"rows have different lengths {sorted(widths)}")
+    w = widths.pop() if widths else (width or 0)
+    if width is not None and rows and w != width:
+        raise ValueError(f"rows have length {w}, expected {width}")
+    return w

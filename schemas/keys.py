@@ -1,0 +1,65 @@
+"""Every key expression of the system. All live under dlo/<rig>/…; `rig` is `sim` unless told otherwise."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from schemas import messages as m
+
+DEFAULT_RIG = "sim"
+
+
+@dataclass(frozen=True)
+class Key:
+    """A key relative to the rig root, the message it carries and how it is used."""
+
+    suffix: str
+    message: type[m.Message]
+    usage: str
+    reply: type[m.Message] | None = None
+
+    def on(self, rig: str = DEFAULT_RIG) -> str:
+        return f"dlo/{rig}/{self.suffix}"
+
+
+FEATURES_TWIN = Key("features/twin", m.FeaturePositions, "twin's ground-truth feature positions, 10 Hz or per step")
+FEATURES_VISION = Key("features/vision", m.FeaturePositions, "feature positions detected in camera frames")
+ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step")
+ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io")
+GOAL = Key("goal", m.GoalShape, "operator puts a goal shape here")
+GOAL_CANCEL = Key("goal/cancel", m.GoalCancel, "operator cancels the running goal")
+GOAL_RESPONSE = Key("goal/response", m.GoalResponse, "controller accepts or rejects each goal")
+GOAL_OUTCOME = Key("goal/outcome", m.GoalOutcome, "controller reports how a goal ended")
+CONTROLLER_STATUS = Key("controller/status", m.ControllerStatus, "controller phase and task error, every tick")
+JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian request, JacobianReply back", reply=m.JacobianReply)
+JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served")
+JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent")
+CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with intrinsics and pose")
+HEALTH = Key("health/*", m.ServiceHealth, "each service's health, on health/<service>")
+ALIVE = "alive"
+"""Liveliness tokens: dlo/<rig>/alive/<service> exists while the service runs."""
+
+ALL_KEYS: tuple[Key, ...] = (
+    FEATURES_TWIN, FEATURES_VISION, ROBOT_STATE, ROBOT_COMMAND, GOAL, GOAL_CANCEL, GOAL_RESPONSE, GOAL_OUTCOME,
+    CONTROLLER_STATUS, JACOBIAN, JACOBIAN_REQUEST_LOG, JACOBIAN_REPLY_LOG, CAMERA_FRAME, HEALTH,
+)
+
+
+def health_key(service: str, rig: str = DEFAULT_RIG) -> str:
+    return f"dlo/{rig}/health/{service}"
+
+
+def alive_key(service: str, rig: str = DEFAULT_RIG) -> str:
+    return f"dlo/{rig}/{ALIVE}/{service}"
+
+
+def message_for_key(key: str) -> type[m.Message] | None:
+    """The message type a concrete key carries (dlo/<rig>/<suffix>), or None for an unknown key."""
+    parts = key.split("/", 2)
+    if len(parts) < 3 or parts[0] != "dlo":
+        return None
+    suffix = parts[2]
+    for k in ALL_KEYS:
+        if k.suffix == suffix or (k.suffix.endswith("/*") and suffix.startswith(k.suffix[:-1]) and "/" not in suffix[len(k.suffix) - 1:]):
+            return k.message
+    return None

@@ -1,0 +1,248 @@
+"""Every message that crosses the bus. JSON on the wire; units in each field's description."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from schemas.base import MAX_DOF, MAX_FEATURES, Finite, Message, Point, Quat, Vec3, same_shape
+from schemas.tasks import TaskName, task_spec
+
+Positions = Annotated[list[Point], Field(max_length=MAX_FEATURES, description="rows of x, y[, z] in m, world frame")]
+DofVector = Annotated[list[Finite], Field(max_length=MAX_DOF)]
+Ends = Annotated[list[Vec3], Field(min_length=2, max_length=2, description="end 0 then end 1, x y z in m")]
+EndQuats = Annotated[list[Quat], Field(min_length=2, max_length=2, description="end 0 then end 1, x y z w")]
+
+
+class FeaturePositions(Message):
+    """Positions of the m features along the object, from end 0 to end 1 (ground truth or vision)."""
+
+    kind: Literal["dlo.FeaturePositions/v1"] = "dlo.FeaturePositions/v1"
+    source: Literal["twin", "vision"] = Field(description="twin: simulator ground truth; vision: detected in a camera frame")
+    seq: int = Field(ge=0, description="counter of the publisher")
+    step: int | None = Field(None, ge=0, description="twin control step this sample belongs to (lockstep)")
+    sim_time_s: Finite | None = Field(None, description="simulated time of the sample, s (twin only)")
+    positions: Positions
+    confidence: list[Annotated[float, Field(ge=0.0, le=1.0)]] | None = Field(
+        None, max_length=MAX_FEATURES, description="per-feature confidence in [0, 1] (vision)")
+    valid: bool = Field(True, description="false: the features are not usable; `reason` says why")
+    reason: str = Field("", max_length=500)
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        same_shape(self.positions)
+        if self.confidence is not None and len(self.confidence) != len(self.positions):
+            raise ValueError("confidence must have one entry per feature")
+        if self.valid and not self.positions:
+            raise ValueError("a valid sample needs at least one feature")
+        return self
+
+
+class EndEffectorState(Message):
+    """Poses of both grasped ends and the command robot_io actually applied in the last step."""
+
+    kind: Literal["dlo.EndEffectorState/v1"] = "dlo.EndEffectorState/v1"
+    task: TaskName
+    seq: int = Field(ge=0)
+    step: int | None = Field(None, ge=0, description="twin control step (lockstep)")
+    sim_time_s: Finite | None = Field(None, description="simulated time, s (twin only)")
+    ends_pos: Ends
+    ends_quat: EndQuats
+    r_dot_applied: DofVector = Field(description="velocity applied in the last step after safety clipping, m/s and rad/s per DoF")
+    command_seq: int | None = Field(None, description="seq of the VelocityCommand that was applied, if any")
+    clipped: bool = Field(False, description="true when the safety layer changed the commanded velocity")
+    clip_reasons: list[Annotated[str, Field(max_length=200)]] = Field(default_factory=list, max_length=16)
+    fault: str = Field("", max_length=500, description="non-empty: the robot is stopped and latched until cleared")
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        n = task_spec(self.task).n
+        if len(self.r_dot_applied) != n:
+            raise ValueError(f"r_dot_applied has {len(self.r_dot_applied)} entries; task {self.task} has n = {n}")
+        return self
+
+
+class VelocityCommand(Message):
+    """End-effector velocity ṙ for the next control step (eq. 13), ordered as the task's DoF."""
+
+    kind: Literal["dlo.VelocityCommand/v1"] = "dlo.VelocityCommand/v1"
+    task: TaskName
+    seq: int = Field(ge=0)
+    goal_id: str = Field("", max_length=100)
+    r_dot: DofVector = Field(description="m/s for linear axes, rad/s for angular axes")
+    duration_s: Annotated[float, Field(gt=0, le=1.0)] = Field(0.1, description="how long to apply it, s")
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        n = task_spec(self.task).n
+        if len(self.r_dot) != n:
+            raise ValueError(f"r_dot has {len(self.r_dot)} entries; task {self.task} has n = {n}")
+        return self
+
+
+class GoalShape(Message):
+    """A desired shape: desired positions for the target features (the set C of eq. 13)."""
+
+    kind: Literal["dlo.GoalShape/v1"] = "dlo.GoalShape/v1"
+    goal_id: str = Field(min_length=1, max_length=100)
+    targets: list[Annotated[int, Field(ge=0, lt=MAX_FEATURES)]] | None = Field(
+        None, max_length=MAX_FEATURES, description="indices of the target features; default: all features in order")
+    positions: Positions
+    tolerance_m: Annotated[float, Field(gt=0, le=1.0)] = Field(0.05, description="success when the task error is below this, m")
+    time_budget_s: Annotated[float, Field(gt=0, le=3600)] = Field(30.0, description="give up after this long, s")
+    ends_pos: Ends | None = Field(None, description="end positions that produced this shape, if known (m)")
+    ends_quat: EndQuats | None = None
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        same_shape(self.positions)
+        if not self.positions:
+            raise ValueError("a goal needs at least one desired position")
+        if self.targets is not None:
+            if len(self.targets) != len(self.positions):
+                raise ValueError(f"{len(self.targets)} target indices but {len(self.positions)} desired positions")
+            if len(set(self.targets)) != len(self.targets):
+                raise ValueError("target indices repeat")
+        return self
+
+
+class GoalCancel(Message):
+    kind: Literal["dlo.GoalCancel/v1"] = "dlo.GoalCancel/v1"
+    goal_id: str = Field("", max_length=100, description="goal to cancel; empty: whatever runs")
+
+
+class GoalResponse(Message):
+    """The controller's answer to a goal: accepted, or rejected with a reason a person can act on."""
+
+    kind: Literal["dlo.GoalResponse/v1"] = "dlo.GoalResponse/v1"
+    goal_id: str = Field(max_length=100)
+    accepted: bool
+    reason: str = Field("", max_length=1000)
+
+
+class GoalOutcome(Message):
+    kind: Literal["dlo.GoalOutcome/v1"] = "dlo.GoalOutcome/v1"
+    goal_id: str = Field(max_length=100)
+    success: bool
+    final_error_m: Finite | None = Field(None, description="task error when the goal ended, m")
+    task_time_s: Finite | None = Field(None, description="time until the error first fell under the tolerance, s")
+    elapsed_s: Finite = Field(0.0, description="time from acceptance to the end, s")
+    reason: str = Field("", max_length=1000)
+
+
+class Transition(Message):
+    """What happened over the last step, for the online update (eq. 14)."""
+
+    kind: Literal["dlo.Transition/v1"] = "dlo.Transition/v1"
+    x_dot: Positions = Field(description="measured feature velocities, m/s, all m features")
+    r_dot: DofVector = Field(description="applied end velocity, m/s and rad/s")
+    dt_s: Annotated[float, Field(gt=0, le=10)] = 0.1
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        same_shape(self.x_dot)
+        return self
+
+
+class JacobianRequest(Message):
+    """Ask the estimator for Ĵ at the current state; optionally teach it the last transition."""
+
+    kind: Literal["dlo.JacobianRequest/v1"] = "dlo.JacobianRequest/v1"
+    task: TaskName
+    goal_id: str = Field("", max_length=100, description="a new goal id resets the online weights (if so configured)")
+    positions: Positions = Field(description="current positions of all m features, m")
+    ends_pos: Ends
+    ends_quat: EndQuats
+    targets: list[Annotated[int, Field(ge=0, lt=MAX_FEATURES)]] = Field(max_length=MAX_FEATURES)
+    task_error: Positions | None = Field(None, description="Δx of the targets, current minus desired, m")
+    transition: Transition | None = None
+    online: bool = Field(True, description="apply the online update law with this request's transition")
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        spec = task_spec(self.task)
+        w = same_shape(self.positions)
+        if self.positions and w != spec.l:
+            raise ValueError(f"positions have {w} coordinates; task {self.task} has l = {spec.l}")
+        m = len(self.positions)
+        if any(t >= m for t in self.targets):
+            raise ValueError(f"target index out of range for {m} features")
+        if self.task_error is not None and len(self.task_error) != len(self.targets):
+            raise ValueError("task_error needs one row per target")
+        if self.transition is not None:
+            if len(self.transition.x_dot) != m or len(self.transition.r_dot) != spec.n:
+                raise ValueError(f"transition must have x_dot of {m} rows and r_dot of {spec.n}")
+        return self
+
+
+class JacobianReply(Message):
+    kind: Literal["dlo.JacobianReply/v1"] = "dlo.JacobianReply/v1"
+    ok: bool = True
+    error: str = Field("", max_length=1000, description="why the request was refused (ok = false)")
+    targets: list[int] = Field(default_factory=list, max_length=MAX_FEATURES)
+    jacobian: list[DofVector] = Field(default_factory=list, max_length=MAX_FEATURES * 3,
+                                      description="Ĵ^c, |C|·l rows by n columns; (m/s) per (m/s or rad/s)")
+    model_version: str = Field("", max_length=200)
+    update_count: int = Field(0, ge=0, description="online updates applied since the last reset")
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        same_shape(self.jacobian)
+        return self
+
+
+class ControllerStatus(Message):
+    kind: Literal["dlo.ControllerStatus/v1"] = "dlo.ControllerStatus/v1"
+    phase: Literal["idle", "running", "holding", "succeeded", "failed", "cancelled"]
+    goal_id: str = Field("", max_length=100)
+    task_error_m: Finite | None = Field(None, description="norm of the stacked target error, m")
+    elapsed_s: Finite = Field(0.0, description="time since the goal was accepted, s")
+    tick: int = Field(0, ge=0)
+    tick_period_s: Finite | None = Field(None, description="time since the previous tick, s")
+    tick_latency_s: Finite | None = Field(None, description="newest state sample to command, s")
+    reason: str = Field("", max_length=1000, description="why it holds or stopped")
+    last_outcome: GoalOutcome | None = None
+
+
+class CameraFrame(Message):
+    """One compressed camera image, with what is needed to back-project it."""
+
+    kind: Literal["dlo.CameraFrame/v1"] = "dlo.CameraFrame/v1"
+    seq: int = Field(ge=0)
+    camera: str = Field("top", max_length=50)
+    width: int = Field(gt=0, le=8192)
+    height: int = Field(gt=0, le=8192)
+    encoding: Literal["jpeg", "png"]
+    data_b64: str = Field(max_length=20_000_000, description="base64 of the encoded colour image")
+    depth_b64: str | None = Field(None, max_length=20_000_000, description="base64 of a 16-bit PNG depth image")
+    depth_scale_m: Finite = Field(0.001, gt=0, description="metres per depth unit")
+    intrinsics: Annotated[list[Annotated[list[Finite], Field(min_length=3, max_length=3)]], Field(min_length=3, max_length=3)] = Field(
+        description="3×3 camera matrix K, pixels")
+    distortion: list[Finite] = Field(default_factory=list, max_length=14, description="OpenCV distortion coefficients")
+    world_from_camera: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=4, max_length=4)] = Field(
+        description="4×4 pose of the camera in the world frame (OpenCV axes: x right, y down, z forward), m")
+    step: int | None = Field(None, ge=0)
+
+
+class ServiceHealth(Message):
+    kind: Literal["dlo.ServiceHealth/v1"] = "dlo.ServiceHealth/v1"
+    service: str = Field(max_length=100)
+    state: Literal["starting", "running", "degraded", "stopping", "error"]
+    detail: str = Field("", max_length=1000)
+    pid: int = Field(0, ge=0)
+
+
+class InvalidMessage(Message):
+    """What the recorder writes for a payload that failed to decode or validate."""
+
+    kind: Literal["dlo.InvalidMessage/v1"] = "dlo.InvalidMessage/v1"
+    key: str = Field(max_length=1000)
+    error: str = Field(max_length=5000)
+    payload_b64: str = Field(description="the received bytes, base64")
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    FeaturePositions, EndEffectorState, VelocityCommand, GoalShape, GoalCancel, GoalResponse, GoalOutcome,
+    Transition, JacobianRequest, JacobianReply, ControllerStatus, CameraFrame, ServiceHealth, InvalidMessage,
+)

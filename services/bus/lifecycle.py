@@ -1,0 +1,82 @@
+"""A running service: its session, its liveliness token, its health, and a clean stop on SIGINT/SIGTERM.
+
+    with run_service("estimator", bus_config) as svc:
+        svc.bus.queryable(...)
+        svc.wait()          # until SIGINT or SIGTERM
+
+Closing the session on the way out matters: an open Zenoh session with callbacks keeps the interpreter
+alive forever.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import threading
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import zenoh
+
+from services.bus.config import BusConfig
+from services.bus.typed import Bus
+
+
+@dataclass
+class Service:
+    name: str
+    bus: Bus
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def log(self) -> logging.Logger:
+        return logging.getLogger(f"dlo.{self.name}")
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until asked to stop (or `timeout_s`); True when stopping."""
+        return self.stop.wait(timeout_s)
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """Turn SIGINT and SIGTERM into `stop.set()` while inside (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in previous:
+        signal.signal(s, lambda *_: stop.set())
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def run_service(name: str, config: BusConfig, stop: threading.Event | None = None) -> Iterator[Service]:
+    stop = stop or threading.Event()
+    with stop_on_signals(stop), zenoh.open(config.zenoh_config()) as session:
+        bus = Bus(session, config.rig)
+        svc = Service(name, bus, stop)
+        bus.liveliness_token(name)
+        bus.health(name, "running")
+        where = config.listen if config.mode == "router" else config.connect
+        svc.log.info("running on rig %s (%s, %s)", config.rig, config.mode, ",".join(where))
+        try:
+            yield svc
+        except Exception as e:
+            bus.health(name, "error", f"{type(e).__name__}: {e}")
+            raise
+        finally:
+            stop.set()
+            try:
+                bus.health(name, "stopping")
+            finally:
+                bus.undeclare_all()
+        svc.log.info("stopped")

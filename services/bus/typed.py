@@ -1,0 +1,187 @@
+"""Typed publish / subscribe / query over a Zenoh session: messages in, JSON bytes on the wire.
+
+Nothing that arrives can raise out of a callback: a payload that does not decode or validate becomes an
+`Invalid` that is handed to `on_invalid` (logged by default).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Generic, TypeVar
+
+import zenoh
+from pydantic import ValidationError
+
+from schemas.base import Message
+from schemas.keys import Key, alive_key, health_key
+from schemas.messages import ServiceHealth
+
+log = logging.getLogger("dlo.bus")
+M = TypeVar("M", bound=Message)
+R = TypeVar("R", bound=Message)
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class Invalid:
+    """A payload that failed to decode: where it came from, why, and the bytes themselves."""
+
+    key: str
+    error: str
+    payload: bytes
+
+
+def decode(model: type[M], payload: bytes, key: str = "") -> M | Invalid:
+    try:
+        return model.model_validate_json(payload)
+    except ValidationError as e:
+        first = e.errors()[0] if e.errors() else {}
+        where = ".".join(str(p) for p in first.get("loc", ()))
+        return Invalid(key, f"{model.__name__}: {where + ': ' if where else ''}{first.get('msg', str(e))}", payload)
+    except Exception as e:  # noqa: BLE001 - bytes from the network may break a decoder in any way
+        return Invalid(key, f"{model.__name__}: {type(e).__name__}: {e}", payload)
+
+
+def _log_invalid(bad: Invalid) -> None:
+    log.warning("invalid message on %s: %s", bad.key, bad.error)
+
+
+def _key_str(key: Key | str, rig: str) -> str:
+    return key.on(rig) if isinstance(key, Key) else key
+
+
+class TypedPublisher(Generic[M]):
+    def __init__(self, session: zenoh.Session, key: str, model: type[M], block: bool):
+        self.key = key
+        self.model = model
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pub = session.declare_publisher(key, encoding=JSON, congestion_control=cc)
+
+    def put(self, message: M) -> None:
+        if not isinstance(message, self.model):
+            raise TypeError(f"{self.key} carries {self.model.__name__}, not {type(message).__name__}")
+        self._pub.put(message.to_json_bytes())
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Latest(Generic[M]):
+    """Keeps the newest valid message of a key (and when it arrived); wait() blocks for a newer one."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self.value: M | None = None
+        self.count = 0
+        self.received_mono_s: float | None = None
+
+    def _set(self, message: M) -> None:
+        with self._cond:
+            self.value = message
+            self.count += 1
+            self.received_mono_s = time.monotonic()
+            self._cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[M], bool], timeout_s: float) -> M | None:
+        """The newest message once it satisfies `predicate`, or None after `timeout_s`."""
+        with self._cond:
+            ok = self._cond.wait_for(lambda: self.value is not None and predicate(self.value), timeout_s)
+            return self.value if ok else None
+
+
+class Bus:
+    """A session with typed helpers, bound to one rig namespace."""
+
+    def __init__(self, session: zenoh.Session, rig: str):
+        self.session = session
+        self.rig = rig
+        self._declared: list = []
+
+    def key(self, key: Key | str) -> str:
+        return _key_str(key, self.rig)
+
+    def publisher(self, key: Key, model: type[M] | None = None, *, block: bool = True) -> TypedPublisher[M]:
+        """`block` (the default) waits rather than drops under congestion: nothing accepted is lost."""
+        pub = TypedPublisher(self.session, self.key(key), model or key.message, block)
+        self._declared.append(pub)
+        return pub
+
+    def put(self, key: Key | str, message: Message, *, block: bool = True) -> None:
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self.session.put(self.key(key), message.to_json_bytes(), encoding=JSON, congestion_control=cc)
+
+    def subscribe(self, key: Key | str, on_message: Callable[[M], None], *, model: type[M] | None = None,
+                  on_invalid: Callable[[Invalid], None] = _log_invalid):
+        """Call `on_message` with each valid message on `key`, `on_invalid` with each bad payload."""
+        model = model or key.message  # type: ignore[union-attr]
+
+        def handler(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            msg = decode(model, sample.payload.to_bytes(), k)
+            try:
+                (on_invalid if isinstance(msg, Invalid) else on_message)(msg)
+            except Exception:  # a callback must never take the subscriber down
+                log.exception("handler for %s failed", k)
+
+        sub = self.session.declare_subscriber(self.key(key), handler)
+        self._declared.append(sub)
+        return sub
+
+    def latest(self, key: Key | str, *, model: type[M] | None = None,
+               on_invalid: Callable[[Invalid], None] = _log_invalid) -> Latest[M]:
+        box: Latest[M] = Latest()
+        self.subscribe(key, box._set, model=model, on_invalid=on_invalid)
+        return box
+
+    def queryable(self, key: Key, handler: Callable[[M | Invalid], R]):
+        """Serve `key`: `handler` turns each request (or its decoding failure) into a reply message."""
+        request_model = key.message
+        k = self.key(key)
+
+        def on_query(query: zenoh.Query) -> None:
+            with query:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                request = decode(request_model, payload, k)
+                try:
+                    reply = handler(request)
+                except Exception as e:  # noqa: BLE001 - answer with the error, never crash the service
+                    log.exception("query handler for %s failed", k)
+                    query.reply_err(f"{type(e).__name__}: {e}".encode(), encoding=zenoh.Encoding.TEXT_PLAIN)
+                    return
+                query.reply(k, reply.to_json_bytes(), encoding=JSON)
+
+        q = self.session.declare_queryable(k, on_query)
+        self._declared.append(q)
+        return q
+
+    def query(self, key: Key, request: Message, *, reply_model: type[R] | None = None,
+              timeout_s: float = 1.0) -> R | Invalid | None:
+        """One request, the first reply: a message, an Invalid (error reply or bad payload), or None (no replier)."""
+        reply_model = reply_model or key.reply
+        k = self.key(key)
+        replies = self.session.get(k, payload=request.to_json_bytes(), encoding=JSON, timeout=timeout_s)
+        for reply in replies:
+            if reply.ok is not None:
+                return decode(reply_model, reply.ok.payload.to_bytes(), k)
+            return Invalid(k, reply.err.payload.to_bytes().decode(errors="replace"), b"")
+        return None
+
+    def health(self, service: str, state: str, detail: str = "") -> None:
+        self.put(health_key(service, self.rig), ServiceHealth(service=service, state=state, detail=detail, pid=os.getpid()))
+
+    def liveliness_token(self, service: str):
+        token = self.session.liveliness().declare_token(alive_key(service, self.rig))
+        self._declared.append(token)
+        return token
+
+    def undeclare_all(self) -> None:
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except Exception:  # noqa: BLE001 - already gone with its session
+                pass
+        self._declared.clear()

@@ -1,0 +1,33 @@
+"""Command-line options every service shares: how to join the bus."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import click
+
+from services.bus.config import DEFAULT_CONNECT, BusConfig
+
+
+def bus_options(func):
+    """Adds --connect, --rig, --mode and --bus-config, and passes `bus_config: BusConfig` to the command."""
+
+    @click.option("--connect", envvar="DLO_CONNECT", default=DEFAULT_CONNECT, show_default=True,
+                  help="Zenoh endpoint of the router (env DLO_CONNECT).")
+    @click.option("--rig", envvar="DLO_RIG", default="sim", show_default=True,
+                  help="Namespace of the keys: dlo/<rig>/... (env DLO_RIG).")
+    @click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True,
+                  help="peer: talk directly to other services once the router introduced them; "
+                       "client: route everything through the router (needed when it enforces access control).")
+    @click.option("--bus-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+                  help="JSON file with BusConfig fields (see deploy/bus/); command-line flags win.")
+    @functools.wraps(func)
+    def wrapper(*args, connect, rig, mode, bus_config, **kwargs):
+        if bus_config is not None:
+            cfg = BusConfig.from_file(bus_config, connect=[connect], rig=rig, mode=mode)
+        else:
+            cfg = BusConfig(connect=[connect], rig=rig, mode=mode)
+        return func(*args, bus_config=cfg, **kwargs)
+
+    return wrapper

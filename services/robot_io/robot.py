@@ -1,0 +1,68 @@
+"""The one interface every robot_io backend implements (the PyBullet twin, a UR5 through RTDE).
+
+Shaped after LeRobot's `Robot`: a handful of methods, a config class beside each backend, and
+`send_action` returns what was actually applied after safety clipping.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel
+
+from schemas.tasks import TaskSpec
+
+
+@dataclass
+class RobotState:
+    """Poses of the two grasped ends in the world (table) frame."""
+
+    ends_pos: np.ndarray  # (2, 3) m
+    ends_quat: np.ndarray  # (2, 4) x y z w
+    features: np.ndarray | None = None  # (m, l) m: ground truth, only where a backend knows it (the twin)
+    sim_time_s: float | None = None  # simulated time, s (the twin)
+    fault: str = ""  # non-empty: stopped and latched until cleared
+
+
+@dataclass
+class AppliedAction:
+    """The velocity a backend really applied, after its safety layer."""
+
+    r_dot: np.ndarray  # (n,) m/s and rad/s, task DoF order
+    clipped: bool = False
+    reasons: list[str] = field(default_factory=list)
+
+
+class Robot(abc.ABC):
+    """A pair of grasped ends driven by velocity: ṙ in the task's DoF order (schemas.tasks)."""
+
+    config_class: type[BaseModel]
+    name: str
+
+    def __init__(self, config: BaseModel, task: TaskSpec):
+        self.config = config
+        self.task = task
+
+    @property
+    @abc.abstractmethod
+    def is_connected(self) -> bool: ...
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the connection (or build the simulation); raise with a reason a person can act on."""
+
+    @abc.abstractmethod
+    def get_state(self) -> RobotState: ...
+
+    @abc.abstractmethod
+    def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:
+        """Apply ṙ for `duration_s` (the twin steps its physics by that much; a UR streams it as speedL)."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Bring the ends to rest now."""
+
+    @abc.abstractmethod
+    def disconnect(self) -> None: ...

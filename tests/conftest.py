@@ -1,0 +1,77 @@
+"""Shared fixtures: a real Zenoh router on loopback at a free port, and sessions that are always closed."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from services.bus import Bus, BusConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(port: int, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.02)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+def dlo_process(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
+    """Start `dlo ARGS` as a separate process (spawned, never forked from a process with a session)."""
+    full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+    return subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=ROOT, env=full_env, **kwargs)
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+@pytest.fixture
+def router():
+    """Endpoint of a `dlo router` process on 127.0.0.1 at a free port."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = dlo_process("router", "--listen", endpoint, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for_port(port)
+        yield endpoint
+    finally:
+        stop_process(proc)
+
+
+@pytest.fixture
+def bus_config(router) -> BusConfig:
+    return BusConfig(connect=[router])
+
+
+@pytest.fixture
+def bus(bus_config):
+    """A typed bus on a peer session connected to the router; closed after the test."""
+    with zenoh.open(bus_config.zenoh_config()) as session:
+        b = Bus(session, bus_config.rig)
+        yield b
+        b.undeclare_all()
