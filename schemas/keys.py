@@ -35,6 +35,9 @@ JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian req
 JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served")
 JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent")
 CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with intrinsics and pose")
+ROBOT_FAULT = Key("robot/fault", m.RobotFault, "robot_io latched a fault (stopped until cleared), or cleared it")
+ROBOT_CLEAR = Key("robot/clear", m.ClearFault, "queryable: operator clears a latched fault, RobotFault back",
+                  reply=m.RobotFault)
 HEALTH = Key("health/*", m.ServiceHealth, "each service's health, on health/<service>")
 ALIVE = "alive"
 """Liveliness tokens: dlo/<rig>/alive/<service> exists while the service runs."""
@@ -42,6 +45,7 @@ ALIVE = "alive"
 ALL_KEYS: tuple[Key, ...] = (
     FEATURES_TWIN, FEATURES_VISION, ROBOT_STATE, ROBOT_COMMAND, GOAL, GOAL_CANCEL, GOAL_RESPONSE, GOAL_OUTCOME,
     CONTROLLER_STATUS, JACOBIAN, JACOBIAN_REQUEST_LOG, JACOBIAN_REPLY_LOG, CAMERA_FRAME, HEALTH,
+    ROBOT_FAULT, ROBOT_CLEAR,
 )
 
 

@@ -137,7 +137,7 @@ class Transition(Message):
     kind: Literal["dlo.Transition/v1"] = "dlo.Transition/v1"
     x_dot: Positions = Field(description="measured feature velocities, m/s, all m features")
     r_dot: DofVector = Field(description="applied end velocity, m/s and rad/s")
-    dt_s: Annotated[float, Field(gt=0, le=10)] = 0.1
+    dt_s: Annotated[float, Field(gt=0, le=10)] = Field(0.1, description="duration of the step, s")
 
     @model_validator(mode="after")
     def _shapes(self):
@@ -185,6 +185,9 @@ class JacobianReply(Message):
                                       description="Ĵ^c, |C|·l rows by n columns; (m/s) per (m/s or rad/s)")
     model_version: str = Field("", max_length=200)
     update_count: int = Field(0, ge=0, description="online updates applied since the last reset")
+    updated: bool = Field(False, description="this request's transition changed the weights (eq. 14)")
+    update_skipped: str = Field("", max_length=500, description="why this request's transition was not learned from")
+    reset: bool = Field(False, description="the weights went back to the offline model before this reply (new goal)")
 
     @model_validator(mode="after")
     def _shapes(self):
@@ -222,7 +225,12 @@ class CameraFrame(Message):
     distortion: list[Finite] = Field(default_factory=list, max_length=14, description="OpenCV distortion coefficients")
     world_from_camera: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=4, max_length=4)] = Field(
         description="4×4 pose of the camera in the world frame (OpenCV axes: x right, y down, z forward), m")
-    step: int | None = Field(None, ge=0)
+    step: int | None = Field(None, ge=0, description="twin control step the frame shows (lockstep)")
+    sim_time_s: Finite | None = Field(None, description="simulated time of the frame, s (twin only)")
+    plane_z_m: Finite | None = Field(None, description="2D tasks: world z of the plane the marker centres lie in, m "
+                                                       "(None: take it from the calibration)")
+    marker_radius_m: Finite | None = Field(None, gt=0, description="radius of the spherical markers in view, m, "
+                                                                   "when the publisher knows it (the twin)")
 
 
 class ServiceHealth(Message):
@@ -231,6 +239,24 @@ class ServiceHealth(Message):
     state: Literal["starting", "running", "degraded", "stopping", "error"]
     detail: str = Field("", max_length=1000)
     pid: int = Field(0, ge=0)
+
+
+class RobotFault(Message):
+    """robot_io's fault state: published when a fault latches (stopped; nothing moves until cleared) and
+    when it is cleared; also the reply to a ClearFault request."""
+
+    kind: Literal["dlo.RobotFault/v1"] = "dlo.RobotFault/v1"
+    backend: str = Field(max_length=50, description="the robot_io backend, e.g. ur5")
+    fault: str = Field("", max_length=500, description="the latched fault; empty: none, it may move on the next command")
+    detail: str = Field("", max_length=1000, description="what a clear did, or why it was refused")
+
+
+class ClearFault(Message):
+    """An operator clears robot_io's latched fault (`dlo robot clear`)."""
+
+    kind: Literal["dlo.ClearFault/v1"] = "dlo.ClearFault/v1"
+    operator: str = Field("", max_length=100, description="who clears, for the record")
+    unlock_protective_stop: bool = Field(False, description="UR: also unlock a protective stop through the dashboard server")
 
 
 class InvalidMessage(Message):
@@ -245,4 +271,5 @@ class InvalidMessage(Message):
 ALL_MESSAGES: tuple[type[Message], ...] = (
     FeaturePositions, EndEffectorState, VelocityCommand, GoalShape, GoalCancel, GoalResponse, GoalOutcome,
     Transition, JacobianRequest, JacobianReply, ControllerStatus, CameraFrame, ServiceHealth, InvalidMessage,
+    RobotFault, ClearFault,
 )

@@ -33,6 +33,16 @@ def wait_for_port(port: int, timeout_s: float = 10.0) -> None:
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
+def wait_until(predicate, timeout_s: float = 5.0, poll_s: float = 0.005) -> bool:
+    """True as soon as `predicate()` holds, False once `timeout_s` has passed without it."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll_s)
+    return True
+
+
 def dlo_process(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
     """Start `dlo ARGS` as a separate process (spawned, never forked from a process with a session)."""
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}

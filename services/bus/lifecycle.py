@@ -4,6 +4,9 @@
         svc.bus.queryable(...)
         svc.wait()          # until SIGINT or SIGTERM
 
+A service that must be ready before others see it (the recorder: subscribed before anyone publishes) passes
+`announce=False` and calls `svc.announce()` once set up; the liveliness token then means "ready".
+
 Closing the session on the way out matters: an open Zenoh session with callbacks keeps the interpreter
 alive forever.
 """
@@ -28,10 +31,18 @@ class Service:
     name: str
     bus: Bus
     stop: threading.Event = field(default_factory=threading.Event)
+    announced: bool = False
 
     @property
     def log(self) -> logging.Logger:
         return logging.getLogger(f"dlo.{self.name}")
+
+    def announce(self) -> None:
+        """Declare the liveliness token dlo/<rig>/alive/<name> and publish health "running" (once)."""
+        if not self.announced:
+            self.bus.liveliness_token(self.name)
+            self.bus.health(self.name, "running")
+            self.announced = True
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Block until asked to stop (or `timeout_s`); True when stopping."""
@@ -59,13 +70,14 @@ def stop_on_signals(stop: threading.Event) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def run_service(name: str, config: BusConfig, stop: threading.Event | None = None) -> Iterator[Service]:
+def run_service(name: str, config: BusConfig, stop: threading.Event | None = None, *,
+                announce: bool = True) -> Iterator[Service]:
     stop = stop or threading.Event()
     with stop_on_signals(stop), zenoh.open(config.zenoh_config()) as session:
         bus = Bus(session, config.rig)
         svc = Service(name, bus, stop)
-        bus.liveliness_token(name)
-        bus.health(name, "running")
+        if announce:
+            svc.announce()
         where = config.listen if config.mode == "router" else config.connect
         svc.log.info("running on rig %s (%s, %s)", config.rig, config.mode, ",".join(where))
         try:

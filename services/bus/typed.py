@@ -66,6 +66,15 @@ class TypedPublisher(Generic[M]):
             raise TypeError(f"{self.key} carries {self.model.__name__}, not {type(message).__name__}")
         self._pub.put(message.to_json_bytes())
 
+    def wait_matched(self, timeout_s: float) -> bool:
+        """True once some subscriber matches this key (False after `timeout_s`): what is put now arrives."""
+        deadline = time.monotonic() + timeout_s
+        while not self._pub.matching_status.matching:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
     def undeclare(self) -> None:
         self._pub.undeclare()
 
@@ -131,6 +140,20 @@ class Bus:
         self._declared.append(sub)
         return sub
 
+    def subscribe_raw(self, key: Key | str, on_sample: Callable[[zenoh.Sample], None]):
+        """Call `on_sample` with every sample on `key` (a key expression; wildcards allowed), undecoded.
+        Keep `on_sample` cheap: it runs on Zenoh's receive thread."""
+
+        def handler(sample: zenoh.Sample) -> None:
+            try:
+                on_sample(sample)
+            except Exception:  # a callback must never take the subscriber down
+                log.exception("raw handler for %s failed", sample.key_expr)
+
+        sub = self.session.declare_subscriber(self.key(key), handler)
+        self._declared.append(sub)
+        return sub
+
     def latest(self, key: Key | str, *, model: type[M] | None = None,
                on_invalid: Callable[[Invalid], None] = _log_invalid) -> Latest[M]:
         box: Latest[M] = Latest()
@@ -177,6 +200,20 @@ class Bus:
         token = self.session.liveliness().declare_token(alive_key(service, self.rig))
         self._declared.append(token)
         return token
+
+    def wait_alive(self, service: str, timeout_s: float) -> bool:
+        """True once the liveliness token of `service` (dlo/<rig>/alive/<service>) exists, False after `timeout_s`."""
+        seen = threading.Event()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                seen.set()
+
+        sub = self.session.liveliness().declare_subscriber(alive_key(service, self.rig), on_token, history=True)
+        try:
+            return seen.wait(timeout_s)
+        finally:
+            sub.undeclare()
 
     def undeclare_all(self) -> None:
         for d in reversed(self._declared):

@@ -1,0 +1,76 @@
+"""Read recordings back: finished `.mcap` files, `.mcap.part` files cut off by a crash, or a directory.
+
+    for topic, log_time_ns, message in read_messages("runs/rec"):
+        ...                                     # message: the decoded JSON (a dict)
+    message_counts("runs/rec/dlo-...-000.mcap")  # Counter {topic: messages}
+
+Files are read as a stream, so a file without its summary (killed recorder) reads up to the last complete
+chunk. Invalid payloads are on topics `invalid/<key>` (see services.recorder.records).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+from typing import IO, Iterator, NamedTuple
+
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+
+
+class Recorded(NamedTuple):
+    topic: str
+    log_time_ns: int
+    message: dict
+
+
+class TolerantRecords:
+    """The records of an MCAP stream, up to the first one that is cut off or corrupt (then `error` says why)."""
+
+    def __init__(self, stream: IO[bytes]):
+        self._stream = stream
+        self.error: str | None = None
+
+    def __iter__(self):
+        try:
+            yield from StreamReader(self._stream, validate_crcs=True).records
+        except Exception as e:  # noqa: BLE001 - a torn tail can break the reader or the decompressor anywhere
+            self.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+
+
+def recording_files(path: str | Path) -> list[Path]:
+    """`path` itself, or the .mcap files of a directory in name (= time) order."""
+    path = Path(path)
+    return sorted(path.glob("*.mcap")) if path.is_dir() else [path]
+
+
+def iter_file(path: Path) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """(schema, channel, message) of every message of one file, in the order written."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        for record in TolerantRecords(f):
+            if isinstance(record, Message):
+                channel = channels[record.channel_id]
+                yield schemas.get(channel.schema_id), channel, record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+
+
+def read_messages(path: str | Path, topics: set[str] | None = None) -> Iterator[Recorded]:
+    """Every message of a recording (file or directory), decoded from JSON, in the order written."""
+    for file in recording_files(path):
+        for _, channel, message in iter_file(file):
+            if topics is None or channel.topic in topics:
+                yield Recorded(channel.topic, message.log_time, json.loads(message.data))
+
+
+def message_counts(path: str | Path) -> Counter[str]:
+    counts: Counter[str] = Counter()
+    for file in recording_files(path):
+        for _, channel, _ in iter_file(file):
+            counts[channel.topic] += 1
+    return counts

@@ -1,0 +1,69 @@
+"""What the recorder writes for one received sample: a valid message as it came, or an InvalidMessage.
+
+Channel layout of a recording (one MCAP channel per topic, JSON message encoding, JSON Schema):
+- a valid message on key K goes, byte for byte as received, to topic K (e.g. `dlo/sim/robot/state`), whose
+  schema is the key's model; channel metadata {"key": K};
+- a payload on K that is not JSON, does not validate against K's model, or arrives on a key with no model
+  goes to topic `invalid/K` as a `dlo.InvalidMessage/v1` (the error and the bytes in base64); channel
+  metadata {"key": K, "invalid": "true"}.
+log_time is the receive time; publish_time is the message's stamp_ns (the receive time for invalid ones).
+"""
+
+from __future__ import annotations
+
+import base64
+from dataclasses import dataclass
+
+from schemas.base import Message
+from schemas.keys import message_for_key
+from schemas.messages import InvalidMessage
+from services.bus.typed import Invalid, decode
+
+INVALID_PREFIX = "invalid/"
+
+
+def _max_length(field: str) -> int:
+    return next(c.max_length for c in InvalidMessage.model_fields[field].metadata if hasattr(c, "max_length"))
+
+
+_MAX_KEY = _max_length("key")
+_MAX_ERROR = _max_length("error")
+
+
+def invalid_topic(key: str) -> str:
+    return INVALID_PREFIX + key
+
+
+def is_invalid_topic(topic: str) -> bool:
+    return topic.startswith(INVALID_PREFIX)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One message as it goes into the file."""
+
+    topic: str
+    key: str
+    model: type[Message]
+    data: bytes
+    log_time_ns: int
+    publish_time_ns: int
+
+    @property
+    def invalid(self) -> bool:
+        return self.model is InvalidMessage
+
+
+def classify(key: str, payload: bytes, receive_ns: int) -> Entry:
+    """The entry for `payload` received on `key` at `receive_ns` (ns since the Unix epoch). Never raises."""
+    model = message_for_key(key)
+    if model is None:
+        error = f"no message is defined for key {key!r}"
+    else:
+        decoded = decode(model, payload, key)
+        if not isinstance(decoded, Invalid):
+            return Entry(key, key, model, payload, receive_ns, decoded.stamp_ns)
+        error = decoded.error
+    record = InvalidMessage(stamp_ns=receive_ns, key=key[:_MAX_KEY], error=error[:_MAX_ERROR],
+                            payload_b64=base64.b64encode(payload).decode())
+    return Entry(invalid_topic(key), key, InvalidMessage, record.to_json_bytes(), receive_ns, receive_ns)
