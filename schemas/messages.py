@@ -206,6 +206,8 @@ class ControllerStatus(Message):
     tick_latency_s: Finite | None = Field(None, description="newest state sample to command, s")
     reason: str = Field("", max_length=1000, description="why it holds or stopped")
     last_outcome: GoalOutcome | None = None
+    last_response: GoalResponse | None = Field(
+        None, description="the answer to the latest goal received, repeated so a client that missed it can read it")
 
 
 class CameraFrame(Message):

@@ -17,8 +17,8 @@ def bus_options(func):
                   help="Zenoh endpoint of the router (env DLO_CONNECT).")
     @click.option("--rig", envvar="DLO_RIG", default="sim", show_default=True,
                   help="Namespace of the keys: dlo/<rig>/... (env DLO_RIG).")
-    @click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True,
-                  help="peer: talk directly to other services once the router introduced them; "
+    @click.option("--mode", type=click.Choice(["peer", "client"]), default=None,
+                  help="[default: peer, or the --bus-config file's] peer: talk directly to other services once the router introduced them; "
                        "client: route everything through the router (needed when it enforces access control).")
     @click.option("--bus-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
                   help="JSON file with BusConfig fields (see deploy/bus/); command-line flags win.")
@@ -27,7 +27,7 @@ def bus_options(func):
         if bus_config is not None:
             cfg = BusConfig.from_file(bus_config, connect=[connect], rig=rig, mode=mode)
         else:
-            cfg = BusConfig(connect=[connect], rig=rig, mode=mode)
+            cfg = BusConfig(connect=[connect], rig=rig, mode=mode or "peer")
         return func(*args, bus_config=cfg, **kwargs)
 
     return wrapper

@@ -1,0 +1,81 @@
+# The dlo stack, described once. Two ways to run the same file:
+#
+#   dlo up [--task 2d] [--clock wall|sim] [--vision] [--record-dir DIR]   local processes, supervised (dlo down stops them)
+#   docker compose -f deploy/compose.yaml up --build                     one container per service
+#
+# Vision in the loop (profile "vision": robot_io renders camera frames, `dlo vision` turns them into feature
+# positions, the controller follows those instead of the twin's ground truth). `dlo up --vision` sets all three:
+#   COMPOSE_PROFILES=vision DLO_CAMERA_FLAG=--camera DLO_FEATURES=vision docker compose -f deploy/compose.yaml up --build
+#
+# Variables (${NAME:-default}, as Docker Compose interpolates them; `dlo up` sets them from its options):
+#   DLO_TASK        2d | 3d | real2d                       DLO_CLOCK        wall (real time) | sim (lockstep)
+#   DLO_DLO         the twin's object (test = held-out)    DLO_RIG          key namespace dlo/<rig>/...
+#   DLO_LISTEN      where the router listens               DLO_CONNECT      where every other service connects
+#   DLO_RECORD_DIR  where the recorder writes MCAP files   DLO_RUN_DIR      the stack's own state (estimator weights)
+#   DLO_FEATURES    twin (ground truth) | vision           DLO_CAMERA_FLAG  --no-camera | --camera (robot_io frames)
+#
+# x-dlo (read by `dlo up`, ignored by Docker): how a local process is supervised.
+#   ready:      port (the router: its TCP port accepts) | alive (its liveliness token dlo/<rig>/alive/<token>)
+#   token:      liveliness token name, when it differs from the service name
+#   on_failure: restart (up to max_restarts times within restart_window_s, then the stack stops) | stop (the stack stops)
+name: dlo
+
+x-dlo-image: &dlo-image
+  image: dlo:latest
+  build:
+    context: ..
+    dockerfile: deploy/Dockerfile
+  environment:
+    DLO_CONNECT: ${DLO_CONNECT:-tcp/router:7447}
+    DLO_RIG: ${DLO_RIG:-sim}
+  stop_grace_period: 5s
+
+services:
+  router:
+    <<: *dlo-image
+    command: ["dlo", "router", "--listen", "${DLO_LISTEN:-tcp/0.0.0.0:7447}"]
+    ports: ["7447:7447"]
+    restart: "no"
+    x-dlo: {ready: port, on_failure: stop}
+
+  recorder:
+    <<: *dlo-image
+    command: ["dlo", "record", "--out", "${DLO_RECORD_DIR:-/data/recordings}"]
+    volumes: ["../recordings:/data/recordings"]
+    depends_on: [router]
+    restart: on-failure:3
+    stop_grace_period: 10s
+    x-dlo: {ready: alive, on_failure: restart, max_restarts: 3, restart_window_s: 60}
+
+  robot_io:
+    <<: *dlo-image
+    command: ["dlo", "robot-io", "--backend", "twin", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
+              "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}"]
+    depends_on: [router, recorder]
+    restart: "no"
+    x-dlo: {ready: alive, on_failure: stop}
+
+  # In lockstep every state gets a frame (camera at 10 Hz of sim time) and every frame an answer with its
+  # step, valid or not: the controller waits for the features of the step it is at.
+  vision:
+    <<: *dlo-image
+    command: ["dlo", "vision", "--source", "bus", "--task", "${DLO_TASK:-2d}"]
+    profiles: [vision]
+    depends_on: [router, recorder]
+    restart: on-failure:3
+    x-dlo: {ready: alive, on_failure: restart, max_restarts: 3, restart_window_s: 60}
+
+  estimator:
+    <<: *dlo-image
+    command: ["dlo", "estimator", "--task", "${DLO_TASK:-2d}", "--state-file", "${DLO_RUN_DIR:-/data/state}/estimator-${DLO_TASK:-2d}.npz"]
+    depends_on: [router, recorder]
+    restart: on-failure:3
+    x-dlo: {ready: alive, on_failure: restart, max_restarts: 3, restart_window_s: 60}
+
+  controller:
+    <<: *dlo-image
+    command: ["dlo", "controller", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
+              "--dlo", "${DLO_DLO:-test}", "--features", "${DLO_FEATURES:-twin}"]
+    depends_on: [router, recorder, robot_io, estimator]
+    restart: on-failure:3
+    x-dlo: {ready: alive, on_failure: restart, max_restarts: 3, restart_window_s: 60}

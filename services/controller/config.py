@@ -1,0 +1,75 @@
+"""Settings of the controller: the control law's parameters and the loop's timing and staleness bounds."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from schemas.tasks import TaskName, TaskSpec, task_spec
+from services.controller.control_law import axis_limits, control_velocity
+from services.controller.start_phase import StartPhase
+
+DEFAULT_WORKSPACE = {2: ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), 3: ((-1.0, -1.0, 0.0), (1.0, 1.0, 1.7))}
+"""Per l: (low, high) corner of the box goals must lie in, m (the twin's workspace; 3D down to the floor)."""
+
+
+class ControlLaw(BaseModel):
+    """Eq. 13 with its bounds. Defaults: α of the paper, the 0.2 m error clip of the authors' code."""
+
+    alpha: float = Field(0.3, gt=0, description="control gain α of eq. 13, 1/s")
+    max_linear_m_s: float = Field(0.1, gt=0, description="bound on every linear axis of ṙ, m/s")
+    max_angular_rad_s: float = Field(0.5, gt=0, description="bound on every angular axis of ṙ, rad/s")
+    error_clip_m: float | None = Field(0.2, gt=0, description="the stacked task error is clipped to this norm, m")
+    pinv_rcond: float = Field(1e-3, ge=0, lt=1, description="singular values under this × the largest are dropped")
+    pinv_damping: float = Field(0.0, ge=0, description="damped least squares λ (0: plain pseudo-inverse)")
+
+    def limits(self, task: TaskSpec) -> np.ndarray:
+        """Per-DoF bounds (n,): m/s on linear axes, rad/s on angular ones."""
+        return axis_limits(task, self.max_linear_m_s, self.max_angular_rad_s)
+
+    def command(self, task: TaskSpec, jacobian: np.ndarray, task_error: np.ndarray) -> np.ndarray:
+        """ṙ (n,) for Ĵᶜ (|C|·l, n) and Δxᶜ (|C|, l); ValueError when they do not fit or are not finite."""
+        return control_velocity(jacobian, task_error, self.limits(task), alpha=self.alpha,
+                                error_clip_m=self.error_clip_m, rcond=self.pinv_rcond, damping=self.pinv_damping)
+
+
+class ControllerConfig(BaseModel):
+    task: TaskName = "2d"
+    clock: Literal["wall", "sim"] = Field(
+        "wall", description="wall: real time, 10 Hz; sim: lockstep with the twin, one 0.1 s step per command")
+    period_s: float = Field(0.1, gt=0, description="control period, s (the paper: 10 Hz)")
+    law: ControlLaw = Field(default_factory=ControlLaw)
+    features_source: Literal["twin", "vision"] = Field("twin", description="which feature key to follow")
+    online: bool = Field(True, description="ask the estimator to apply the online update (eq. 14) each tick")
+    start: StartPhase = Field(default_factory=StartPhase,
+                              description="planar tasks: bend toward the goal's branch before eq. 13 (off by default)")
+    stop_when: Literal["settled", "budget"] = Field(
+        "settled", description="settled: a goal succeeds once its error settled under the tolerance; "
+                               "budget: it always runs its whole time budget, as the paper scored")
+    settle_window_s: float = Field(1.0, gt=0, description="how long the error must stay under the tolerance, s")
+    settle_band_m: float = Field(0.001, gt=0, description="how little it may move in that window to count as settled, m")
+    stale_after_s: float = Field(0.35, gt=0, description="wall clock: state or features older than this stop the motion, s")
+    features_wait_s: float = Field(0.02, ge=0, description="wall clock: wait this long for the features of a new state's step, s")
+    estimator_timeout_s: float | None = Field(
+        None, gt=0, description="a Jacobian query unanswered after this stops the motion, s (None: 0.05 wall, 1.0 sim)")
+    lockstep_timeout_s: float = Field(2.0, gt=0, description="sim clock: how long to wait for the state of a command, s")
+    give_up_after_s: float = Field(10.0, gt=0, description="a goal that cannot act for this long (wall time) fails, s")
+    dlo_length_m: float | None = Field(
+        None, gt=0, description="object length for goal validation, m (None: estimated from the observed shape)")
+    workspace_min_m: tuple[float, float, float] | None = Field(
+        None, description="box the desired feature positions must lie in, low corner, m (None: the task's default)")
+    workspace_max_m: tuple[float, float, float] | None = Field(None, description="high corner of that box, m")
+    features_m: int = Field(8, ge=1, description="features expected before any has been seen")
+
+    def workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The workspace box (low, high), m: the twin's box in 2D; in 3D from the floor up (features hang low)."""
+        lo, hi = DEFAULT_WORKSPACE[task_spec(self.task).l]
+        return self.workspace_min_m or lo, self.workspace_max_m or hi
+
+    @property
+    def query_timeout_s(self) -> float:
+        if self.estimator_timeout_s is not None:
+            return self.estimator_timeout_s
+        return 0.05 if self.clock == "wall" else 1.0

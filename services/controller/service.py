@@ -1,0 +1,401 @@
+"""The controller service: goals in, one Jacobian query and one velocity command per tick out.
+
+Clocks:
+- wall: robot_io publishes a state every 0.1 s on its own drift-free schedule; each new state (with the
+  features of its step) triggers one tick at once, so the command is ready for robot_io's next step.
+  When samples stop, the controller keeps ticking on its own drift-free 10 Hz schedule, commanding zero
+  and saying why.
+- sim (lockstep, CONTRACTS.md): command seq k, then wait for the state with command_seq == k and the
+  features of the same step; one 0.1 s step per tick, as fast as the loop runs.
+
+Whenever features, state or the estimator are missing or stale, the robot is told to hold still (wall) or
+is not stepped (sim), and the status says why. Every command is finite and within the bounds.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas import keys
+from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
+                              GoalResponse, GoalShape, JacobianReply, VelocityCommand)
+from schemas.tasks import task_spec
+from services.bus.lifecycle import Service
+from services.bus.typed import Invalid, Latest
+from services.controller.config import ControllerConfig
+from services.controller.control_law import is_safe_command
+from services.controller.scoring import GoalScore, task_error_norm
+from services.controller.step import GoalStepper, Sample
+from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
+                                            parse_goal, validate_goal)
+
+
+class Hold(Exception):
+    """The loop cannot act this tick; str(e) says why (goes into the status)."""
+
+
+@dataclass
+class Observation:
+    state: EndEffectorState
+    features: FeaturePositions
+    received_mono_s: float  # arrival of the newer of the two
+
+
+@dataclass
+class Run:
+    """A goal being executed."""
+
+    goal: ValidGoal
+    score: GoalScore
+    stepper: GoalStepper  # the per-tick decisions (shared with the eval harness); holds the previous sample
+    accepted_mono_s: float
+    start_time_s: float | None = None  # in the goal's clock (sim time in sim clock), set at the first tick
+    last_time_s: float = 0.0
+    holding_since_mono_s: float | None = None
+    hold_reason: str = ""
+    ended: bool = False
+
+
+class ControllerService:
+    def __init__(self, svc: Service, cfg: ControllerConfig):
+        self.svc, self.cfg, self.bus = svc, cfg, svc.bus
+        self.spec = task_spec(cfg.task)
+        self.bounds = cfg.law.limits(self.spec)
+        self.log = svc.log
+        b = self.bus
+        self.command_pub = b.publisher(keys.ROBOT_COMMAND)
+        self.status_pub = b.publisher(keys.CONTROLLER_STATUS)
+        self.response_pub = b.publisher(keys.GOAL_RESPONSE)
+        self.outcome_pub = b.publisher(keys.GOAL_OUTCOME)
+        feature_key = keys.FEATURES_TWIN if cfg.features_source == "twin" else keys.FEATURES_VISION
+        self.features: Latest[FeaturePositions] = b.latest(feature_key)
+        self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE)
+        b.subscribe(keys.GOAL, self._on_goal, on_invalid=self._on_bad_goal)
+        b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
+        self._lock = threading.RLock()
+        self._wake = threading.Event()
+        self.run: Run | None = None
+        self.phase = "idle"
+        self.reason = "waiting for a goal"
+        self.last_outcome: GoalOutcome | None = None
+        self.last_response: GoalResponse | None = None
+        self.last_error_m: float | None = None
+        self.seq = 0
+        self.tick_count = 0
+        self._last_tick_mono_s: float | None = None
+        self._pending_seq: int | None = None  # sim: the command sent whose state has not been seen yet
+        self._stop_now = False  # wall: send one zero command at the next tick (goal ended or cancelled)
+        self._last_state_seq: int | None = None
+        self._next_deadline_mono_s: float | None = None
+
+    # -- goals -----------------------------------------------------------------------------------------------
+
+    def object_limits(self) -> ObjectLimits:
+        f, s = self.features.value, self.state.value
+        m = len(f.positions) if f is not None and f.valid else self.cfg.features_m
+        length = self.cfg.dlo_length_m
+        if length is None and f is not None and f.valid and s is not None:
+            length = observed_length_m(np.asarray(s.ends_pos), np.asarray(f.positions))
+        lo, hi = self.cfg.workspace()
+        return ObjectLimits(m=m, l=self.spec.l, length_m=length, workspace_min_m=lo, workspace_max_m=hi)
+
+    def _on_bad_goal(self, bad: Invalid) -> None:
+        try:
+            parse_goal(bad.payload)
+        except GoalRejected as e:
+            self._reject(goal_id_of(bad.payload), str(e))
+
+    def _reject(self, goal_id: str, reason: str) -> None:
+        self.log.warning("goal %r rejected: %s", goal_id, reason)
+        self._respond(GoalResponse(goal_id=goal_id, accepted=False, reason=reason[:1000]))
+
+    def _respond(self, response: GoalResponse) -> None:
+        self.last_response = response  # the status repeats it for clients that missed the message
+        self.response_pub.put(response)
+
+    def _on_goal(self, goal: GoalShape) -> None:
+        try:
+            limits = self.object_limits()
+            valid = validate_goal(goal, limits)
+        except GoalRejected as e:
+            self._reject(goal.goal_id, str(e))
+            return
+        with self._lock:
+            if self.run is not None:
+                self._finish(False, f"replaced by goal {goal.goal_id!r}", phase="cancelled")
+            score = GoalScore(tolerance_m=valid.tolerance_m, time_budget_s=valid.time_budget_s,
+                              stop_when=self.cfg.stop_when, settle_window_s=self.cfg.settle_window_s,
+                              settle_band_m=self.cfg.settle_band_m)
+            self.run = Run(valid, score, GoalStepper(self.spec, self.cfg, valid, m=limits.m), time.monotonic())
+            self.phase, self.reason, self.last_error_m = "running", "", None
+            self._respond(GoalResponse(goal_id=goal.goal_id, accepted=True,
+                                       reason=f"{len(valid.targets)} targets, tolerance {valid.tolerance_m:g} m, "
+                                              f"budget {valid.time_budget_s:g} s"))
+        self.log.info("goal %r accepted (%d targets)", goal.goal_id, len(valid.targets))
+        self._wake.set()
+
+    def _on_cancel(self, cancel: GoalCancel) -> None:
+        with self._lock:
+            run = self.run
+            if run is None:
+                self.log.info("cancel ignored: no goal runs")
+            elif cancel.goal_id not in ("", run.goal.goal_id):
+                self.log.info("cancel for %r ignored: goal %r runs", cancel.goal_id, run.goal.goal_id)
+            else:
+                self._finish(False, "cancelled by the operator", phase="cancelled")
+        self._wake.set()
+
+    def _finish(self, success: bool, reason: str, phase: str | None = None) -> None:
+        """End the current run (caller holds the lock) and publish its outcome."""
+        run = self.run
+        if run is None:
+            return
+        run.ended = True
+        self.run = None
+        score = run.score
+        elapsed = (run.last_time_s - run.start_time_s) if run.start_time_s is not None else 0.0
+        if self.cfg.clock == "wall":
+            elapsed = time.monotonic() - run.accepted_mono_s
+        outcome = GoalOutcome(goal_id=run.goal.goal_id, success=success, final_error_m=score.last_error_m,
+                              task_time_s=score.first_under_s, elapsed_s=max(0.0, elapsed), reason=reason[:1000])
+        self.last_outcome = outcome
+        self.phase = phase or ("succeeded" if success else "failed")
+        self.reason = reason
+        self._stop_now = True
+        self.outcome_pub.put(outcome)
+        self.log.info("goal %r %s: %s", run.goal.goal_id, self.phase, reason)
+
+    # -- the loop --------------------------------------------------------------------------------------------
+
+    def serve(self) -> None:
+        """Tick until the service is asked to stop."""
+        while not self.svc.stop.is_set():
+            with self._lock:
+                run = self.run
+            if self.cfg.clock == "sim":
+                self._tick_sim(run)
+            else:
+                self._tick_wall(run)
+        with self._lock:
+            if self.run is not None:
+                self._finish(False, "the controller was stopped")
+        if self.cfg.clock == "wall":
+            self._publish_command(np.zeros(self.spec.n), "")
+
+    def _tick_wall(self, run: Run | None) -> None:
+        obs, why = self._await_wall()
+        start = time.monotonic()
+        if run is None:
+            if self._stop_now:
+                self._publish_command(np.zeros(self.spec.n), "")
+                self._stop_now = False
+            self._publish_status(start, None)
+            return
+        if obs is None:
+            self._hold(run, why, start)
+            return
+        self._act(run, obs, start)
+
+    def _await_wall(self) -> tuple[Observation | None, str]:
+        """Wait for the next state (and its features); at the deadline, return what is there, or why not."""
+        now = time.monotonic()
+        if self._next_deadline_mono_s is None or self._next_deadline_mono_s < now - self.cfg.period_s:
+            self._next_deadline_mono_s = now + 1.5 * self.cfg.period_s
+        last = self._last_state_seq
+        state = self.state.wait_for(lambda s: s.seq != last, max(0.0, self._next_deadline_mono_s - now))
+        if self.svc.stop.is_set():
+            return None, "stopping"
+        if state is not None:
+            self._last_state_seq = state.seq
+            # the next deadline is half a period after robot_io's next sample would be due
+            self._next_deadline_mono_s = time.monotonic() + 1.5 * self.cfg.period_s
+            if self.cfg.features_source == "twin" and state.step is not None:
+                self.features.wait_for(lambda f: f.step is not None and f.step >= state.step, self.cfg.features_wait_s)
+        else:
+            self._next_deadline_mono_s += self.cfg.period_s  # drift-free while samples are missing
+        return self._fresh_observation()
+
+    def _fresh_observation(self) -> tuple[Observation | None, str]:
+        s, f = self.state.value, self.features.value
+        if s is None:
+            return None, f"no robot state yet on {self.bus.key(keys.ROBOT_STATE)} (is `dlo robot-io` running?)"
+        if f is None:
+            return None, f"no feature positions yet on {self.features_key} (is their source running?)"
+        now = time.monotonic()
+        if self.cfg.clock == "wall":
+            for name, box in (("robot state", self.state), ("feature positions", self.features)):
+                age = now - box.received_mono_s
+                if age > self.cfg.stale_after_s:
+                    return None, f"{name} are stale: the newest is {age:.2f} s old (bound {self.cfg.stale_after_s:g} s)"
+        return Observation(s, f, max(self.state.received_mono_s, self.features.received_mono_s)), ""
+
+    @property
+    def features_key(self) -> str:
+        return self.bus.key(keys.FEATURES_TWIN if self.cfg.features_source == "twin" else keys.FEATURES_VISION)
+
+    def _tick_sim(self, run: Run | None) -> None:
+        if run is None:
+            self._wake.wait(self.cfg.period_s)
+            self._wake.clear()
+            self._publish_status(time.monotonic(), None)
+            return
+        obs, why = self._await_sim(run)
+        start = time.monotonic()
+        if obs is None:
+            self._hold(run, why, start)
+            self._wake.wait(self.cfg.period_s)  # not stepped: no motion until the cause is gone
+            self._wake.clear()
+            return
+        self._act(run, obs, start)
+
+    def _await_sim(self, run: Run) -> tuple[Observation | None, str]:
+        k, timeout = self._pending_seq, self.cfg.lockstep_timeout_s
+        if k is not None:
+            self._pending_seq = None
+            state = self.state.wait_for(lambda s: s.command_seq == k, timeout)
+            if state is None:
+                return None, f"robot_io did not answer command {k} within {timeout:g} s (is `dlo robot-io --clock sim` running?)"
+        else:
+            state = self.state.wait_for(lambda s: True, timeout)
+            if state is None:
+                return None, f"no robot state on {self.bus.key(keys.ROBOT_STATE)} within {timeout:g} s (is `dlo robot-io` running?)"
+        # vision too: it answers every frame (one per step in lockstep) with the frame's step, valid or not
+        if state.step is not None and self.features.wait_for(lambda f: f.step == state.step, timeout) is None:
+            return None, f"no feature positions for step {state.step} on {self.features_key} within {timeout:g} s"
+        return self._fresh_observation()
+
+    def _hold(self, run: Run, reason: str, start: float) -> None:
+        """No usable input this tick: zero velocity (wall) or no step (sim), and the reason in the status."""
+        with self._lock:
+            if self.run is not run:
+                return
+            if run.holding_since_mono_s is None:
+                run.holding_since_mono_s = start
+                self.log.warning("holding goal %r: %s", run.goal.goal_id, reason)
+            run.hold_reason = reason
+            run.stepper.forget()  # the next transition would span a gap
+            self.phase, self.reason = "holding", reason
+            if start - run.holding_since_mono_s > self.cfg.give_up_after_s:
+                self._finish(False, f"could not act for {self.cfg.give_up_after_s:g} s: {reason}")
+        if self.cfg.clock == "wall":
+            self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
+        self._publish_status(start, None)
+
+    def _act(self, run: Run, obs: Observation, start: float) -> None:
+        """One tick of eq. 13 for a running goal."""
+        try:
+            r_dot, sample = self._compute(run, obs)
+        except Hold as h:
+            self._hold(run, str(h), start)
+            return
+        with self._lock:
+            if self.run is not run:  # replaced or cancelled meanwhile: its command must not go out
+                return
+            if run.score.ended:
+                self._finish(run.score.success, run.score.verdict())
+                r_dot = None
+            else:
+                if run.holding_since_mono_s is not None:
+                    self.log.info("goal %r resumes", run.goal.goal_id)
+                run.holding_since_mono_s, run.hold_reason = None, ""
+                self.phase, self.reason = "running", ""
+                run.stepper.accept(sample)
+        if r_dot is not None:
+            self._publish_command(r_dot, run.goal.goal_id)
+            if self.cfg.clock == "sim":
+                self._pending_seq = self.seq
+        elif self.cfg.clock == "wall":
+            self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
+            self._stop_now = False
+        self._publish_status(start, time.monotonic() - obs.received_mono_s)
+
+    def _compute(self, run: Run, obs: Observation) -> tuple[np.ndarray | None, Sample]:
+        state, feats = obs.state, obs.features
+        if state.fault:
+            raise Hold(f"robot fault: {state.fault}")
+        if not feats.valid:
+            raise Hold(f"features not usable: {feats.reason or 'no reason given'}")
+        x = np.asarray(feats.positions, dtype=float)
+        goal = run.goal
+        if x.ndim != 2 or x.shape[1] != self.spec.l or max(goal.targets) >= len(x):
+            raise Hold(f"features have shape {x.shape}; the goal needs {max(goal.targets) + 1}+ rows of {self.spec.l}")
+        now_s = self._goal_clock(obs)
+        if run.start_time_s is None:
+            run.start_time_s = now_s
+        run.last_time_s = now_s
+        sample = self._sample(obs, x)
+        err = task_error_norm(run.stepper.task_error(sample))
+        self.last_error_m = err
+        run.score.observe(now_s - run.start_time_s, err)
+        if run.score.ended:
+            return None, sample
+        request = run.stepper.request(sample, goal.goal_id)
+        reply = self.bus.query(keys.JACOBIAN, request, timeout_s=self.cfg.query_timeout_s)
+        if reply is None:
+            raise Hold(f"estimator: no reply within {self.cfg.query_timeout_s * 1000:.0f} ms "
+                       "(is `dlo estimator` running?)")
+        if isinstance(reply, Invalid):
+            raise Hold(f"estimator: bad reply: {reply.error}")
+        if not isinstance(reply, JacobianReply) or not reply.ok:
+            raise Hold(f"estimator refused the request: {getattr(reply, 'error', '')}")
+        try:
+            r_dot = run.stepper.command(sample, np.asarray(reply.jacobian, dtype=float), now_s - run.start_time_s)
+        except ValueError as e:
+            raise Hold(f"control law: {e}") from None
+        if not is_safe_command(r_dot, self.bounds):
+            raise Hold("control law produced an unsafe command; holding still")
+        return r_dot, sample
+
+    def _goal_clock(self, obs: Observation) -> float:
+        """Now, in the goal's clock: the twin's sim time in sim clock, wall time otherwise, s."""
+        if self.cfg.clock == "sim":
+            if obs.state.sim_time_s is not None:
+                return float(obs.state.sim_time_s)
+            if obs.state.step is not None:
+                return obs.state.step * self.cfg.period_s
+        return time.monotonic()
+
+    def _sample(self, obs: Observation, positions: np.ndarray) -> Sample:
+        """The tick's input for the stepper; the features' time is sim time on the twin, else their stamp."""
+        f, s = obs.features, obs.state
+        if f.sim_time_s is not None:
+            time_s = float(f.sim_time_s)
+        elif f.step is not None:
+            time_s = f.step * self.cfg.period_s
+        else:
+            time_s = f.stamp_ns * 1e-9
+        return Sample(positions=positions, ends_pos=np.asarray(s.ends_pos, dtype=float),
+                      ends_quat=np.asarray(s.ends_quat, dtype=float), r_dot_applied=np.asarray(s.r_dot_applied, dtype=float),
+                      time_s=time_s, step=f.step, state_step=s.step)
+
+    # -- output ----------------------------------------------------------------------------------------------
+
+    def _publish_command(self, r_dot: np.ndarray, goal_id: str) -> None:
+        if not is_safe_command(r_dot, self.bounds):  # the last gate: nothing unsafe leaves
+            self.log.error("refusing to send an unsafe command %s; sending zero", r_dot)
+            r_dot = np.zeros(self.spec.n)
+        self.seq += 1
+        self.command_pub.put(VelocityCommand(task=self.cfg.task, seq=self.seq, goal_id=goal_id,
+                                             r_dot=[float(v) for v in r_dot], duration_s=self.cfg.period_s))
+
+    def _publish_status(self, start: float, latency_s: float | None) -> None:
+        """Status of this tick; `latency_s`: from the arrival of the sample acted on to its command, s."""
+        period = (start - self._last_tick_mono_s) if self._last_tick_mono_s is not None else None
+        self._last_tick_mono_s = start
+        self.tick_count += 1
+        with self._lock:
+            run = self.run
+            elapsed = 0.0
+            if run is not None:
+                elapsed = (run.last_time_s - run.start_time_s) if (run.start_time_s is not None and self.cfg.clock == "sim") \
+                    else time.monotonic() - run.accepted_mono_s
+            status = ControllerStatus(
+                phase=self.phase, goal_id=run.goal.goal_id if run else (self.last_outcome.goal_id if self.last_outcome else ""),
+                task_error_m=self.last_error_m, elapsed_s=max(0.0, elapsed), tick=self.tick_count,
+                tick_period_s=period, tick_latency_s=latency_s, reason=self.reason[:1000],
+                last_outcome=self.last_outcome, last_response=self.last_response)
+        self.status_pub.put(status)

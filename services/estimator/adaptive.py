@@ -1,0 +1,206 @@
+"""The offline RBFN plus the online update law (eq. 14): what the controller asks for Ĵ^c each step.
+
+    est = load_adaptive("2d")                      # the shipped model of the task
+    J = est.jacobian(positions, ends_pos, ends_quat, targets)          # (|C|·l, n)
+    est.update(positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error, dt_s=0.1)
+    est.reset()                                    # back to the offline weights (start of a goal)
+
+Only the output weights Ŵ adapt; centres and widths stay as trained (paper §III-C). NumPy, except the
+rank-one weight update, which runs as torch's BLAS `addr_` on the same memory.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from pydantic import BaseModel, Field
+
+from services.estimator import core
+from services.estimator.model import RBFNModel, load_checkpoint, shipped_model_path
+
+
+class OnlineConfig(BaseModel):
+    """Online learning (eq. 14). Defaults: the paper's simulation values and the planning findings."""
+
+    enabled: bool = Field(True, description="false: `update` never changes the weights (offline model only)")
+    eta1: float = Field(1e-3, ge=0, description="η1, gain of the task-error term Δx")
+    eta2: float = Field(50.0, ge=0, description="η2, gain of the approximation-error term e (the paper's real rig used 200)")
+    max_speed_per_length_1_s: float = Field(
+        0.6, gt=0, description="skip a transition when ‖ẋ‖ (all features stacked, m/s) ≥ this × object length (m); "
+                               "0.6 is the authors' 0.3 m/s for their 0.5 m rod")
+    hold_off_s: float = Field(
+        2.0, ge=0, description="after a reset, learn nothing until this much motion time has passed, s: early "
+                               "updates at the straight start can flip the side a planar object buckles to")
+    min_r_dot: float = Field(1e-6, ge=0, description="‖ṙ‖ below this carries nothing to learn")
+    max_step_gain: float = Field(
+        1.0, gt=0, description="cap on γ = dt·η2·‖θ‖²·‖ṙ‖², the share of the approximation error one step removes "
+                               "at a fixed state: larger steps are shortened so an update never over-corrects "
+                               "(γ > 2 diverges); use inf for the paper's plain law")
+
+
+class AdaptiveJacobian:
+    """Ĵ(φ) = Ŵ θ(φ) with Ŵ adapted online. Not thread-safe: one caller at a time."""
+
+    def __init__(self, model: RBFNModel, config: OnlineConfig | None = None):
+        if model.representation != "relative":
+            raise ValueError("online estimation needs a model trained on the relative state φ")
+        self.model = model
+        self.config = config or OnlineConfig()
+        self._m, self._l, self._n = model.m, model.l, model.n
+        self._version = model.version          # a hash of the offline weights: compute it once
+        self._offline = np.ascontiguousarray(model.weights, dtype=np.float64)
+        self._weights = self._offline.copy()
+        self._w2 = self._weights.reshape(-1, self._weights.shape[2])          # view (m·n·l, q)
+        # rank-one add through BLAS ger on the same memory: 4x faster than a NumPy broadcast at q = 256
+        self._w2_t = torch.from_numpy(self._w2)
+        self._centres = np.ascontiguousarray(model.centres, dtype=np.float64)
+        self._widths = np.ascontiguousarray(model.widths, dtype=np.float64)
+        self._centres_sq = (self._centres * self._centres).sum(1)
+        self._state_key: bytes | None = None    # the state θ and vec belong to
+        self._theta = np.zeros(model.q)
+        self._vec = np.zeros(self._w2.shape[0])  # Ŵ θ for the current weights
+        self.last_skip_reason = ""
+        self.reset()
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Ŵ (m, n·l, q) as adapted so far (change it only through `update`, `reset` or `restore`)."""
+        return self._weights
+
+    @property
+    def task(self) -> str:
+        return self.model.task
+
+    @property
+    def m(self) -> int:
+        return self._m
+
+    @property
+    def l(self) -> int:
+        return self._l
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    @property
+    def update_count(self) -> int:
+        """Online updates applied since the last reset."""
+        return self._update_count
+
+    @property
+    def elapsed_s(self) -> float:
+        """Motion time (sum of dt of the transitions with moving ends) since the last reset, s."""
+        return self._elapsed_s
+
+    @property
+    def version(self) -> str:
+        """Identity of the offline weights this estimator started from."""
+        return self._version
+
+    def reset(self) -> None:
+        """Back to the offline weights; the hold-off starts again."""
+        self._weights[...] = self._offline
+        self._state_key = None
+        self._update_count = 0
+        self._elapsed_s = 0.0
+        self.last_skip_reason = ""
+
+    def restore(self, weights: np.ndarray, update_count: int, elapsed_s: float) -> None:
+        """Resume adapted weights saved earlier (same model shape)."""
+        if weights.shape != self._weights.shape:
+            raise ValueError(f"weights of shape {weights.shape}; this model has {self._weights.shape}")
+        self._weights[...] = weights
+        self._state_key = None
+        self._update_count = int(update_count)
+        self._elapsed_s = float(elapsed_s)
+
+    def _at(self, positions, ends_pos, ends_quat) -> None:
+        """Make θ and Ŵθ those of this state (cached: update then jacobian at one state costs one φ)."""
+        x = np.asarray(positions, dtype=float)
+        p = np.asarray(ends_pos, dtype=float)
+        q = np.asarray(ends_quat, dtype=float)
+        if x.shape != (self._m, self._l):
+            raise ValueError(f"positions of shape {x.shape}; model {self.version} needs ({self._m}, {self._l})")
+        if p.shape != (2, 3) or q.shape != (2, 4):
+            raise ValueError(f"ends_pos {p.shape} / ends_quat {q.shape}; need (2, 3) and (2, 4)")
+        key = x.tobytes() + p.tobytes() + q.tobytes()
+        if key == self._state_key:
+            return
+        phi = core.state_representation(x, p, q)
+        if not np.isfinite(phi).all():
+            raise ValueError("the state is not finite")
+        bad = core.degenerate_state(x, p)
+        if bad:
+            raise ValueError(f"degenerate state: {bad}")
+        self._theta = core.rbf_features(phi, self._centres, self._widths, self._centres_sq)
+        self._vec = self._w2 @ self._theta
+        self._state_key = key
+
+    def _targets(self, targets) -> list[int]:
+        t = [int(k) for k in targets]
+        if not t or min(t) < 0 or max(t) >= self._m or len(set(t)) != len(t):
+            raise ValueError(f"targets {t} must be distinct indices in [0, {self._m})")
+        return t
+
+    def jacobian(self, positions, ends_pos, ends_quat, targets) -> np.ndarray:
+        """Ĵ^c (|C|·l, n) at the given state: l rows per target feature, in the order of `targets`."""
+        targets = self._targets(targets)
+        self._at(positions, ends_pos, ends_quat)
+        return core.target_jacobian(core.unvec_jacobians(self._vec, self._m, self._l), targets)
+
+    def update(self, positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error, dt_s: float = 0.1) -> bool:
+        """Apply eq. 14 for one transition; True when the weights changed (else `last_skip_reason` says why).
+
+        positions/ends: the state the transition belongs to (the current one is a fine stand-in: φ moves
+        little in one step); x_dot (m, l) m/s of all features; r_dot (n,); task_error (|C|, l) m = current
+        minus desired positions of the targets (zeros when unknown); dt_s the step, s.
+        """
+        targets = self._targets(targets)
+        x_dot = np.asarray(x_dot, dtype=float)
+        r_dot = np.asarray(r_dot, dtype=float)
+        task_error = np.asarray(task_error, dtype=float)
+        if x_dot.shape != (self._m, self._l) or r_dot.shape != (self._n,) or task_error.shape != (len(targets), self._l):
+            raise ValueError(f"x_dot {x_dot.shape}, r_dot {r_dot.shape}, task_error {task_error.shape}; need "
+                             f"({self._m}, {self._l}), ({self._n},), ({len(targets)}, {self._l})")
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        self._at(positions, ends_pos, ends_quat)
+        cfg = self.config
+        moving = float(np.sqrt(r_dot @ r_dot)) >= cfg.min_r_dot
+        if moving:
+            self._elapsed_s += dt_s
+        if not cfg.enabled:
+            reason = "online learning disabled"
+        elif not moving:
+            reason = "no end motion"
+        elif self._elapsed_s <= cfg.hold_off_s + 1e-9:
+            reason = f"hold-off: {self._elapsed_s:.1f} s of {cfg.hold_off_s:.1f} s since reset"
+        elif not np.isfinite(task_error).all():
+            reason = "non-finite task error"
+        else:
+            reason = core.transition_guard(x_dot, r_dot, core.object_length_estimate(positions, ends_pos),
+                                           cfg.max_speed_per_length_1_s, cfg.min_r_dot)
+        self.last_skip_reason = reason
+        if reason:
+            return False
+        J = core.unvec_jacobians(self._vec, self._m, self._l)
+        a = core.online_update_rates(J, r_dot, x_dot, task_error, targets, cfg.eta1, cfg.eta2).reshape(-1)
+        step = core.online_step_s(self._theta, r_dot, cfg.eta2, dt_s, cfg.max_step_gain)
+        self._w2_t.addr_(torch.from_numpy(a), torch.from_numpy(self._theta), alpha=step)
+        self._vec += (step * float(self._theta @ self._theta)) * a        # = Ŵ_new θ, exactly
+        self._update_count += 1
+        return True
+
+
+def load_adaptive(task: str, model_path: Path | str | None = None, config: OnlineConfig | None = None) -> AdaptiveJacobian:
+    """An AdaptiveJacobian from a checkpoint (None: the shipped model of `task`); checks the task matches."""
+    path = Path(model_path) if model_path is not None else shipped_model_path(task)
+    if not path.exists():
+        raise FileNotFoundError(f"no model at {path}; train one with `dlo train` or rebuild with `dlo models build`")
+    model = load_checkpoint(path)
+    if model.task != task:
+        raise ValueError(f"{path} is a model of task {model.task!r}, not {task!r}")
+    return AdaptiveJacobian(model, config)

@@ -1,0 +1,169 @@
+"""`dlo eval`: the paper's shape-control experiment (Table II) on the twin, in process or through the bus."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from schemas.tasks import TASKS
+from services.experiment.config import METHODS
+
+
+def parse_cases(text: str | None, count: int) -> list[int]:
+    """'' / None: all; 'N': the first N; 'a-b': a to b inclusive; 'i,j,k': those (mixable: '0-4,9')."""
+    if not text:
+        return list(range(count))
+    if text.isdigit():
+        return list(range(min(int(text), count)))
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    bad = [i for i in out if not 0 <= i < count]
+    if bad:
+        raise click.BadParameter(f"cases {bad} are not in the goals file (0 to {count - 1})", param_hint="--cases")
+    return out
+
+
+def _set(tree: dict, path: str, value) -> None:
+    """tree['a']['b'] = value for path 'a.b' (only when value is not None)."""
+    if value is None:
+        return
+    *parents, leaf = path.split(".")
+    for p in parents:
+        tree = tree.setdefault(p, {})
+    tree[leaf] = value
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+# (option, EvalConfig path, type, help). Defaults live in the config models; None here means "keep it".
+PARAMETERS = [
+    ("--alpha", "controller.law.alpha", float, "gain α of eq. 13, 1/s [0.3]"),
+    ("--max-linear-m-s", "controller.law.max_linear_m_s", float, "bound on every linear axis of ṙ, m/s [0.1]"),
+    ("--max-angular-rad-s", "controller.law.max_angular_rad_s", float, "bound on every angular axis of ṙ, rad/s [0.5]"),
+    ("--error-clip-m", "controller.law.error_clip_m", float, "the stacked error is clipped to this norm, m [0.2]"),
+    ("--rcond", "controller.law.pinv_rcond", float, "pseudo-inverse: singular values under rcond × the largest dropped [1e-3]"),
+    ("--start-max-s", "controller.start.max_duration_s", float, "longest start phase, s [3]"),
+    ("--eta1", "online.eta1", float, "ours: η1 of eq. 14 [1e-3]"),
+    ("--eta2", "online.eta2", float, "ours: η2 of eq. 14 [50]"),
+    ("--hold-off-s", "online.hold_off_s", float, "ours: no online update in the first seconds of motion, s [2]"),
+    ("--max-step-gain", "online.max_step_gain", float, "ours: cap on the share of the approximation error one update removes [1]"),
+    ("--wls-window", "wls.window", int, "wls: transitions in the sliding window [20]"),
+    ("--wls-forgetting", "wls.forgetting", float, "wls: weight λ^age of older transitions [0.9]"),
+    ("--wls-ridge", "wls.ridge", float, "wls: pull toward the previous estimate, × probe amplitude² [0.1]"),
+    ("--wls-probe-steps", "wls.probe_steps", int, "wls: steps of +a then −a per DoF in the initial probe [2]"),
+    ("--replay-gain", "replay.gain_1_s", float, "replay: gain on the end pose error, 1/s [1]"),
+    ("--tolerance-m", "tolerance_m", float, "success: final task error under this, m [0.05]"),
+    ("--budget-s", "time_budget_s", float, "control time per case, s of sim time [30]"),
+]
+
+
+def parameter_options(func):
+    for opt, path, typ, text in reversed(PARAMETERS):
+        func = click.option(opt, path.replace(".", "__"), type=typ, default=None, help=text)(func)
+    return func
+
+
+@click.command("eval")
+@click.option("--task", type=click.Choice(list(TASKS)), required=True)
+@click.option("--method", type=click.Choice(list(METHODS)), required=True,
+              help="ours: offline RBFN + online update (eq. 13-14); ours-offline: without the update; wls: online "
+                   "weighted least squares after Lagneau et al. 2020; replay: drive the ends to the goal's end poses.")
+@click.option("--goals", "goals_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
+              help="Goals file from `dlo goals make` (it names the object).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Directory for cases.jsonl, summary.json, table.md, errors.png.")
+@click.option("--cases", "cases_text", default=None, help="Subset: N (the first N), a-b, or i,j,k. Default: all.")
+@click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
+@click.option("--via-bus", is_flag=True,
+              help="Run through the real services on sim clock (router, robot-io, estimator, controller), one case "
+                   "after the other; ours and ours-offline only.")
+@click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="RBFN checkpoint (default: the shipped model of the task).")
+@click.option("--start-phase/--no-start-phase", default=None,
+              help="Bend toward the goal's branch before eq. 13 [on for planar tasks].")
+@parameter_options
+@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="JSON with EvalConfig fields (controller, online, wls, replay, ...); the flags win.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus, model_path, start_phase,
+                 config_path, quiet, **params):
+    """Control each goal of a goals file from the straight start for 30 s of sim time at 10 Hz, and score
+    it the paper's way (success: final task error under 5 cm; averages over the successful cases).
+
+    The in-process run calls the same controller step, control law and estimator core as the services;
+    --via-bus runs the services themselves. Writes one JSON line per case (cases.jsonl), summary.json,
+    table.md (the layout of the paper's Table II) and errors.png (task error against time).
+
+    \b
+    Examples:
+      dlo goals make --task 2d --dlo test --count 100 --seed 1 --out results/goals-2d.json
+      dlo eval --task 2d --method ours --goals results/goals-2d.json --out results/control-2d-ours
+      dlo eval --task 2d --method wls --goals results/goals-2d.json --out /tmp/wls --cases 10 --wls-window 30
+      dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
+      python -m services.experiment.report results/control-*      # one table of every run
+    """
+    from tqdm import tqdm
+
+    from services.experiment.config import EvalConfig
+    from services.experiment.report import summarize, write_outputs
+    from services.experiment.runner import offline_model, run_cases
+    from services.robot_io.goals import load_goals
+
+    base = json.loads(config_path.read_text()) if config_path else {}
+    over: dict = {}
+    for opt, path, _, _ in PARAMETERS:
+        _set(over, path, params[path.replace(".", "__")])
+    fields = _merge(base, over)
+    fields.pop("task", None), fields.pop("method", None)
+    if model_path is not None:
+        fields["model_path"] = model_path
+    try:
+        cfg = EvalConfig.build(task, method, start_phase=start_phase, **fields)
+    except ValueError as e:
+        raise click.BadParameter(str(e)) from None
+    gf = load_goals(goals_path)
+    if gf.task != task:
+        raise click.BadParameter(f"{goals_path} holds {gf.task} goals, not {task}", param_hint="--goals")
+    indices = parse_cases(cases_text, len(gf.goals))
+    started = time.perf_counter()
+    with tqdm(total=len(indices), unit="case", desc=f"{task} {method}", disable=quiet) as bar:
+        done = {"ok": 0}
+
+        def on_case(case):
+            done["ok"] += bool(case["success"])
+            bar.update(1)
+            bar.set_postfix(success=f"{done['ok']}/{bar.n}")
+
+        try:
+            if via_bus:
+                from services.experiment.bus_runner import run_cases_via_bus
+
+                cases = run_cases_via_bus(cfg, goals_path, indices, on_case, log_dir=out_dir / "logs")
+            else:
+                cases = run_cases(cfg, goals_path, indices, workers, on_case)
+        except (ValueError, FileNotFoundError) as e:
+            raise click.ClickException(str(e)) from None
+    wall = time.perf_counter() - started
+    samples, version = offline_model(cfg)
+    summary = summarize(cases, task=task, method=method, offline_samples=samples, model_version=version,
+                        tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s, via_bus=via_bus,
+                        workers=1 if via_bus else workers, wall_time_s=round(wall, 1), goals=str(goals_path),
+                        object=gf.object.name, command=shlex.join(["dlo", "eval", *sys.argv[2:]]),
+                        parameters=json.loads(cfg.model_dump_json()))
+    write_outputs(out_dir, cases, summary)
+    err, t = summary["avg_task_error_cm"], summary["avg_task_time_s"]
+    click.echo(f"{out_dir}: {summary['successes']}/{summary['cases']} succeeded, average task error "
+               f"{'-' if err is None else format(err, '.3f')} cm, average task time "
+               f"{'-' if t is None else format(t, '.2f')} s, {wall:.0f} s wall")

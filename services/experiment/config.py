@@ -1,0 +1,52 @@
+"""What an evaluation run is: the task, the method and every parameter of the method, in one model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from schemas.tasks import TaskName, task_spec
+from services.controller.config import ControllerConfig
+from services.estimator.adaptive import OnlineConfig
+from services.experiment.replay import ReplayConfig
+from services.experiment.wls import WLSConfig
+
+Method = Literal["ours", "ours-offline", "wls", "replay"]
+METHODS: tuple[str, ...] = ("ours", "ours-offline", "wls", "replay")
+METHOD_LABELS = {"ours": "Ours", "ours-offline": "Ours (w/o online)", "wls": "WLS", "replay": "Replay (end poses)"}
+
+
+class EvalConfig(BaseModel):
+    """One method on one task. `controller` and `online` are the very configs the services take."""
+
+    task: TaskName
+    method: Method
+    model_path: Path | None = Field(None, description="RBFN checkpoint (ours, ours-offline); None: the shipped model")
+    controller: ControllerConfig = Field(description="control law, start phase, period (the controller service's config)")
+    online: OnlineConfig = Field(description="online update law (the estimator's config); disabled for ours-offline")
+    wls: WLSConfig = Field(default_factory=WLSConfig)
+    replay: ReplayConfig = Field(default_factory=ReplayConfig)
+    tolerance_m: float = Field(0.05, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
+    time_budget_s: float = Field(30.0, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
+
+    @classmethod
+    def build(cls, task: str, method: str, start_phase: bool | None = None, **fields) -> "EvalConfig":
+        """The defaults of `method` on `task`: sim clock, the whole budget, the start phase on planar tasks,
+        online updates for `ours` only. `fields` override (nested dicts are merged into the defaults)."""
+        planar = task_spec(task).l == 2
+        controller = {"task": task, "clock": "sim", "stop_when": "budget", "online": method == "ours",
+                      "start": {"enabled": planar if start_phase is None else start_phase}}
+        online = {"enabled": method == "ours"}
+        for name, base in (("controller", controller), ("online", online)):
+            extra = fields.pop(name, None) or {}
+            if "start" in extra and name == "controller":
+                base["start"] = {**base["start"], **extra.pop("start")}
+            base.update(extra)
+        return cls(task=task, method=method, controller=ControllerConfig(**controller),
+                   online=OnlineConfig(**online), **fields)
+
+    @property
+    def uses_model(self) -> bool:
+        return self.method in ("ours", "ours-offline")

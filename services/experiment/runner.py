@@ -1,0 +1,197 @@
+"""The in-process episode runner: one goal of a goals file, from the straight start, for the time budget.
+
+Each tick does what the services do in sim clock, with the same code: the twin's state becomes a
+`Sample`, the controller's `GoalStepper` builds the estimator request and the command, and the
+estimator's `JacobianServer` (the bus service's core) answers it; only the bus is left out.
+
+    cfg = EvalConfig.build("2d", "ours")
+    case = run_case(cfg, load_goals("goals.json"), index=0)     # a dict: success, errors, ...
+    cases = run_cases(cfg, "goals.json", range(100), workers=2)
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from schemas.tasks import task_spec
+from services.controller.scoring import GoalScore, score_trajectory, task_error_norm
+from services.controller.step import GoalStepper, Sample
+from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
+from services.experiment.config import EvalConfig
+from services.experiment.replay import replay_velocity
+from services.experiment.wls import WLSJacobian
+from services.robot_io.goals import GoalsFile, load_goals
+from services.robot_io.parallel import cached_twin, imap_spawn
+
+_CACHE: dict = {}  # per process: goals files and estimators, reused across the cases a worker runs
+
+
+def bend_sign(positions: np.ndarray) -> int:
+    """Which side of its chord (feature 0 → feature m−1) a planar shape bulges to: +1 left, −1 right, 0 none."""
+    x = np.asarray(positions, dtype=float)[:, :2]
+    chord = x[-1] - x[0]
+    rel = x - x[0]
+    area = float(np.sum(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]))
+    return int(np.sign(area))
+
+
+def last_window(times_s: np.ndarray, errors_m: np.ndarray, budget_s: float, window_s: float = 1.0) -> np.ndarray:
+    """The errors of the last `window_s` of the budget (the authors' journal scoring uses the last second)."""
+    return errors_m[times_s >= budget_s - window_s - 1e-9]
+
+
+def jacobian_source(cfg: EvalConfig, m: int):
+    """What answers the Jacobian requests: the estimator service's core for ours/ours-offline, WLS for wls."""
+    if cfg.method == "wls":
+        return WLSJacobian(cfg.task, m, cfg.wls)
+    if cfg.method == "replay":
+        return None
+    key = ("estimator", cfg.task, str(cfg.model_path), cfg.online.model_dump_json())
+    if key not in _CACHE:
+        from services.estimator.adaptive import load_adaptive
+        from services.estimator.service import JacobianServer
+
+        _CACHE[key] = JacobianServer(load_adaptive(cfg.task, cfg.model_path, cfg.online), reset_on_new_goal=True)
+    return _CACHE[key]
+
+
+def offline_model(cfg: EvalConfig) -> tuple[int, str]:
+    """(training samples, version) of the offline model; (0, "") for methods without one."""
+    if not cfg.uses_model:
+        return 0, ""
+    model = jacobian_source(cfg, 8).est.model
+    return int(model.meta.get("data", {}).get("samples") or model.meta.get("train_samples") or 0), model.version
+
+
+def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = None) -> dict:
+    """Control goal `index` of `gf` for the time budget; the case as a JSON-ready dict."""
+    wall0 = time.perf_counter()
+    spec = task_spec(cfg.task)
+    if gf.task != cfg.task:
+        raise ValueError(f"the goals file is for task {gf.task}, not {cfg.task}")
+    goal_id = goal_id or f"case-{index}"
+    period = cfg.controller.period_s
+    robot = cached_twin(cfg.task, gf.object, gf.m)
+    robot.reset()
+    lo, hi = cfg.controller.workspace()
+    limits = ObjectLimits(m=gf.m, l=spec.l, length_m=gf.object.length_m, workspace_min_m=lo, workspace_max_m=hi)
+    goal_msg = gf.goal_message(index, goal_id=goal_id, tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s)
+    case: dict = {"index": index, "goal_id": goal_id, "method": cfg.method, "task": cfg.task}
+    try:
+        goal = validate_goal(goal_msg, limits)
+    except GoalRejected as e:
+        return {**case, "success": False, "reason": f"goal rejected: {e}", "errors_m": [], "final_error_m": None,
+                "task_time_s": None, "wall_s": time.perf_counter() - wall0}
+    goal_rec = gf.goals[index]
+    stepper = GoalStepper(spec, cfg.controller, goal, m=gf.m)
+    source = jacobian_source(cfg, gf.m)
+    score = GoalScore(tolerance_m=goal.tolerance_m, time_budget_s=goal.time_budget_s, stop_when="budget")
+    applied = np.zeros(spec.n)
+    times, errors = [], []
+    counts = {"undone_steps": 0, "clipped_steps": 0, "updates": 0}
+    start_phase_s = probe_end_s = None
+    reason = ""
+    t0 = robot.sim_time_s
+    step = 0
+    while True:
+        st = robot.get_state()
+        sample = Sample(positions=st.features, ends_pos=st.ends_pos, ends_quat=st.ends_quat, r_dot_applied=applied,
+                        time_s=st.sim_time_s, step=step, state_step=step)
+        elapsed = round(st.sim_time_s - t0, 9)  # sums of 0.1 s steps: no 4.6999… in the records
+        err = task_error_norm(stepper.task_error(sample))
+        score.observe(elapsed, err)
+        times.append(elapsed)
+        errors.append(err)
+        if score.ended:
+            break
+        try:
+            r_dot = _command(cfg, spec, stepper, source, sample, elapsed, goal_id, goal_rec, counts)
+        except RuntimeError as e:  # the service would hold and never step again: the case ends here
+            reason = str(e)
+            break
+        if start_phase_s is None and not stepper.in_start:
+            start_phase_s = elapsed
+        if probe_end_s is None and cfg.method == "wls" and source.initialised:
+            probe_end_s = elapsed
+        act = robot.send_action(r_dot, period)
+        applied = act.r_dot
+        counts["clipped_steps"] += bool(act.clipped)
+        counts["undone_steps"] += any(r.startswith("step undone") for r in act.reasons)
+        stepper.accept(sample)
+        step += 1
+    t, e = np.array(times), np.array(errors)
+    result = score_trajectory(t, e, goal.tolerance_m, goal.time_budget_s)
+    last = last_window(t, e, goal.time_budget_s)
+    ran_out = bool(t[-1] >= goal.time_budget_s - 1e-9)
+    final = st.features
+    case.update({
+        "success": bool(result.success and ran_out),
+        "final_error_m": result.final_error_m,
+        "task_time_s": result.task_time_s,
+        "initial_error_m": float(e[0]),
+        "last_second_mean_m": float(last.mean()) if ran_out else None,
+        "last_second_max_m": float(last.max()) if ran_out else None,
+        "journal_success": bool(ran_out and last.max() < goal.tolerance_m),
+        "same_side": (bend_sign(final) == bend_sign(np.asarray(goal_rec.positions))) if spec.l == 2 else None,
+        "start_phase_s": start_phase_s,
+        "probe_end_s": probe_end_s,
+        **counts,
+        "reason": reason or score.verdict(),
+        "final_positions": np.round(final, 5).tolist(),
+        "final_ends_pos": np.round(st.ends_pos, 5).tolist(),
+        "period_s": period,
+        "errors_m": [round(float(v), 6) for v in e],
+        "wall_s": round(time.perf_counter() - wall0, 3),
+    })
+    return case
+
+
+def _command(cfg, spec, stepper: GoalStepper, source, sample: Sample, elapsed: float, goal_id: str, goal_rec,
+             counts: dict) -> np.ndarray:
+    """This tick's ṙ for the method; RuntimeError when the loop would have to hold (refused, law error)."""
+    if cfg.method == "replay":
+        return replay_velocity(spec, sample.ends_pos, sample.ends_quat, np.asarray(goal_rec.ends_pos),
+                               np.asarray(goal_rec.ends_quat), cfg.replay)
+    reply = source.handle(stepper.request(sample, goal_id))
+    if not reply.ok:
+        raise RuntimeError(f"estimator refused the request: {reply.error}")
+    counts["updates"] = reply.update_count
+    try:
+        r_dot = stepper.command(sample, np.asarray(reply.jacobian, dtype=float), elapsed)
+    except ValueError as e:
+        raise RuntimeError(f"control law: {e}") from None
+    if cfg.method == "wls" and not stepper.in_start and not source.initialised:
+        probe = source.probe_command()
+        if probe is not None:
+            return probe
+    return r_dot
+
+
+def cached_goals(path: str | Path) -> GoalsFile:
+    key = ("goals", str(Path(path).resolve()))
+    if key not in _CACHE:
+        _CACHE[key] = load_goals(path)
+    return _CACHE[key]
+
+
+def _case_job(job: tuple) -> dict:
+    cfg_json, goals_path, index = job
+    import torch
+
+    torch.set_num_threads(1)  # two workers on two cores: one thread each
+    return run_case(EvalConfig.model_validate_json(cfg_json), cached_goals(goals_path), index)
+
+
+def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], workers: int = 1,
+              on_case: Callable[[dict], None] = lambda case: None) -> list[dict]:
+    """Every case of `indices`, on `workers` spawned processes (1: here), ordered by index."""
+    jobs = [(cfg.model_dump_json(), str(goals_path), int(i)) for i in indices]
+    cases = []
+    for case in imap_spawn(_case_job, jobs, workers):
+        on_case(case)
+        cases.append(case)
+    return sorted(cases, key=lambda c: c["index"])

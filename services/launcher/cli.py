@@ -1,0 +1,205 @@
+"""`dlo up`, `dlo down` and `dlo demo`: the stack of deploy/compose.yaml as supervised local processes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import click
+
+from services.bus import BusConfig
+from services.launcher.compose import DEFAULT_COMPOSE
+from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, start_detached,
+                                    stop_stack)
+from services.launcher.supervisor import ROOT, Supervisor
+from services.options import bus_options
+
+compose_option = click.option("--compose", "compose_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                              default=DEFAULT_COMPOSE, show_default=False, help="Stack description (default deploy/compose.yaml).")
+vision_option = click.option("--vision", is_flag=True,
+                              help="Vision in the loop: robot_io renders camera frames, `dlo vision` detects the markers "
+                                   "and the controller follows its features instead of the twin's ground truth "
+                                   "(compose profile \"vision\").")
+run_dir_option = click.option("--run-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DLO_RUN_DIR", default=None,
+                              help="State and logs of the stack (default ~/.local/state/dlo/<rig>-<host>-<port>).")
+
+
+def _run_dir(run_dir: Path | None, cfg: BusConfig) -> Path:
+    return run_dir or default_run_dir(cfg.connect[0], cfg.rig)
+
+
+def print_state(state: dict) -> None:
+    click.echo(f"stack on {state['endpoint']} (rig {state['rig']}): {state['state']}")
+    for name, svc in state["services"].items():
+        click.echo(f"  {name:11s} pid {svc['pid'] or '-':>7}  {svc['state']:9s} log {svc['log']}")
+    click.echo(f"  recordings in {state['record_dir']}; state in {state['run_dir']}")
+
+
+@click.command()
+@click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True)
+@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
+              help="wall: real time at 10 Hz; sim: the twin steps in lockstep with the controller.")
+@click.option("--dlo", "dlo_name", default="test", show_default=True, help="The twin's object (see `dlo goals make --help`).")
+@click.option("--record-dir", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/recordings"),
+              show_default=True, help="Where the recorder writes its MCAP files.")
+@click.option("--foreground", is_flag=True, help="Supervise from this terminal until Ctrl-C (default: in the background).")
+@click.option("--timeout-s", type=float, default=120.0, show_default=True, help="How long the stack may take to come up, s.")
+@vision_option
+@compose_option
+@run_dir_option
+@bus_options
+def up(task, clock, dlo_name, record_dir, foreground, timeout_s, vision, compose_path, run_dir, bus_config: BusConfig):
+    """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with --vision).
+
+    The services and their order, readiness and restart policy come from deploy/compose.yaml (the same
+    file Docker Compose runs). The router listens where --connect / DLO_CONNECT points, so two stacks
+    can run side by side on different ports. Each service logs to RUN_DIR/logs/<service>.log.
+
+    \b
+    Examples:
+      dlo up --task 2d                                 real time, on tcp/127.0.0.1:7447
+      dlo up --task 2d --clock sim --record-dir runs/a
+      dlo up --task 2d --vision                        the controller follows the camera, not ground truth
+      dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
+      dlo down                                         (with the same --connect)
+    """
+    run_dir = _run_dir(run_dir, bus_config)
+    plan = make_plan(compose_path, bus_config.connect[0], bus_config.rig, run_dir, record_dir,
+                     task=task, clock=clock, dlo=dlo_name, **features_variables(vision))
+    if foreground:
+        stop = threading.Event()
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, lambda *_: stop.set())
+        from services.bus.lifecycle import setup_logging
+
+        setup_logging()
+        run_dir.mkdir(parents=True, exist_ok=True)
+        sys.exit(Supervisor(plan, stop).run())
+    try:
+        state = start_detached(plan, timeout_s)
+    except StackError as e:
+        click.echo(str(e), err=True)
+        sys.exit(1)
+    print_state(state)
+    connect = "" if bus_config.connect[0] == "tcp/127.0.0.1:7447" else f" --connect {bus_config.connect[0]}"
+    click.echo(f"stop it with: dlo down{connect}")
+
+
+@click.command()
+@click.option("--timeout-s", type=float, default=60.0, show_default=True, help="How long the supervisor may take, s.")
+@run_dir_option
+@bus_options
+def down(timeout_s, run_dir, bus_config: BusConfig):
+    """Stop the stack `dlo up` started on this --connect endpoint: SIGTERM, then SIGKILL after a grace period.
+
+    \b
+      dlo down
+      dlo down --connect tcp/127.0.0.1:7500
+    """
+    for line in stop_stack(_run_dir(run_dir, bus_config), timeout_s):
+        click.echo(line)
+
+
+def _dlo(*args: str, timeout_s: float, connect: str, check: bool = True) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "services.cli", *args]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
+                          env={**os.environ, "DLO_CONNECT": connect, "PYTHONUNBUFFERED": "1"})
+    if check and proc.returncode != 0:
+        raise StackError(f"`dlo {' '.join(args)}` failed ({proc.returncode}):\n{proc.stdout}{proc.stderr}")
+    return proc
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@click.command()
+@click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True)
+@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True)
+@click.option("--dlo", "dlo_name", default="test", show_default=True, help="The twin's object.")
+@click.option("--seed", type=int, default=2, show_default=True, help="Seed of the goal `dlo goals make` draws.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
+              show_default=True, help="Goals file, recordings and logs of the run.")
+@click.option("--connect", default=None, help="Endpoint of the demo's router (default: a free loopback port).")
+@click.option("--timeout-s", type=float, default=120.0, show_default=True, help="How long the goal may take, s.")
+@vision_option
+@compose_option
+def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, vision, compose_path):
+    """The whole system once: up, a feasible goal, wait for success, report, down (< 3 minutes).
+
+    \b
+    1. `dlo goals make` draws a goal from the test object's own random motion (so it is feasible);
+    2. `dlo up` starts router, recorder, robot_io (twin), estimator and controller (with --vision: also
+       vision, and the controller follows the markers it sees in the twin's camera frames);
+    3. `dlo goal send` puts the goal on the bus, `dlo goal wait` waits for its outcome;
+    4. prints the final task error, the task time and the MCAP file of the run, then `dlo down`.
+
+    \b
+    Examples:
+      dlo demo                                         real time, ground-truth features
+      dlo demo --vision --clock sim                    vision in the loop, lockstep
+    """
+    t0 = time.monotonic()
+    out_dir = out_dir.resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    endpoint = connect or _free_endpoint()
+    goals = out_dir / "goals.json"
+    say = lambda text: click.echo(f"[{time.monotonic() - t0:5.1f} s] {text}")  # noqa: E731
+    say(f"making a goal: dlo goals make --task {task} --dlo {dlo_name} --count 1 --seed {seed}")
+    maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", task, "--dlo", dlo_name,
+                              "--count", "1", "--seed", str(seed), "--out", str(goals)], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run_dir = out_dir / "stack"
+    plan = make_plan(compose_path, endpoint, "sim", run_dir, out_dir / "recordings", task=task, clock=clock, dlo=dlo_name,
+                     **features_variables(vision))
+    outcome, code = None, 1
+    try:
+        say(f"starting the stack on {endpoint} (clock {clock}, features from {'vision' if vision else 'the twin'})")
+        print_state(start_detached(plan))
+        made, _ = maker.communicate(timeout=120)
+        if maker.returncode != 0:
+            raise StackError(f"`dlo goals make` failed:\n{made}")
+        say(f"sending goal 0 of {goals}")
+        goal_id = time.strftime("demo-%Y%m%d-%H%M%S")  # a new id: the estimator starts from its offline weights
+        sent = _dlo("goal", "send", str(goals), "--index", "0", "--goal-id", goal_id, timeout_s=30, connect=endpoint,
+                    check=False)
+        click.echo(sent.stdout.strip() or sent.stderr.strip())
+        if sent.returncode != 0:
+            raise StackError("the goal was not accepted")
+        say("waiting for the outcome")
+        waited = _dlo("goal", "wait", "--goal-id", goal_id, "--quiet", "--timeout-s", str(timeout_s),
+                      timeout_s=timeout_s + 30, connect=endpoint, check=False)
+        outcome = waited.stdout.strip() or waited.stderr.strip()
+        code = waited.returncode
+    except (StackError, subprocess.TimeoutExpired) as e:
+        click.echo(str(e), err=True)
+    finally:
+        if maker.poll() is None:
+            maker.kill()
+        say("stopping the stack")
+        for line in stop_stack(run_dir):
+            click.echo(f"  {line}")
+    files = sorted((out_dir / "recordings").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    click.echo("")
+    if outcome:
+        click.echo(outcome)
+    if files:
+        from services.recorder.reader import read_messages
+
+        kinds = Counter(m.message.get("kind", "?") for m in read_messages(files[-1]))
+        click.echo(f"recording: {files[-1]} ({sum(kinds.values())} messages: "
+                   + ", ".join(f"{k.split('.', 1)[-1]} {n}" for k, n in sorted(kinds.items())) + ")")
+    else:
+        click.echo("no recording was written", err=True)
+        code = code or 1
+    say(f"done: {'success' if code == 0 else 'FAILED'}")
+    sys.exit(code)

@@ -1,0 +1,27 @@
+"""The backends `dlo robot-io --backend NAME` can drive: name -> "module:Class" (imported only when chosen)."""
+
+from __future__ import annotations
+
+import importlib
+
+from schemas.tasks import task_spec
+from services.robot_io.robot import Robot
+
+BACKENDS: dict[str, str] = {
+    "twin": "services.robot_io.twin:TwinRobot",
+    "ur5": "services.robot_io.ur5:UR5Robot",
+}
+
+
+def load_backend(name: str) -> type[Robot]:
+    try:
+        module, attr = BACKENDS[name].split(":")
+    except KeyError:
+        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}") from None
+    return getattr(importlib.import_module(module), attr)
+
+
+def make_robot(name: str, task: str, **config) -> Robot:
+    """A backend built from its config class with `task` and the given fields (unknown fields are an error)."""
+    cls = load_backend(name)
+    return cls(cls.config_class(task=task, **config), task_spec(task))

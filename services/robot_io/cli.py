@@ -1,0 +1,156 @@
+"""`dlo robot-io`, `dlo collect` and `dlo goals`: the commands of robot_io (heavy imports happen inside)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from schemas.tasks import DEFAULT_FEATURES, TASKS
+from services.options import bus_options
+from services.robot_io.options import dlo_options
+
+TASK = click.Choice(list(TASKS))
+
+
+@click.command("robot-io")
+@bus_options
+@click.option("--backend", default="twin", show_default=True, help="Robot backend (see services/robot_io/backends.py).")
+@click.option("--task", type=TASK, default="2d", show_default=True)
+@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
+              help="wall: a 10 Hz loop with a 0.3 s deadman; sim: one 0.1 s step per command (lockstep).")
+@click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m, features (twin)")
+@click.option("--camera/--no-camera", default=False, show_default=True,
+              help="twin: also publish camera frames of each state on dlo/<rig>/camera/frame (for `dlo vision`).")
+@click.option("--camera-hz", type=click.FloatRange(min=0.1, max=60), default=10.0, show_default=True,
+              help="camera frame rate in simulated time.")
+@dlo_options(default="test")
+@click.option("--host", "hosts", multiple=True, help="ur5: IP of each arm, in end order (repeat for two arms).")
+@click.option("--table-frame", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="ur5: table.json from `dlo robot table-frame`.")
+@click.option("--dry-run", is_flag=True, help="ur5: contact no robot; log each speedL while the twin plays the object.")
+@click.option("--ur5-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="ur5: JSON of UR5Config fields (limits, accelerations, watchdog, ...).")
+def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts, table_frame, dry_run, ur5_config):
+    """Drive a robot from velocity commands on the bus and publish its state (and, on the twin, the
+    ground-truth features).
+
+    \b
+    Examples:
+      dlo robot-io --task 2d                         twin, 10 Hz of wall time
+      dlo robot-io --task 3d --clock sim             twin in lockstep: one step per command
+      dlo robot-io --task 2d --dlo train-3           another object; --dlo-seed 7 draws a new one
+      dlo robot-io --task 2d --camera                also camera frames at 10 Hz, for `dlo vision`
+      dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json   the real arm
+      dlo robot-io --backend ur5 --task real2d --dry-run   shadow mode: logs each speedL, the twin moves
+    Subscribes dlo/<rig>/robot/command; publishes dlo/<rig>/robot/state and dlo/<rig>/features/twin.
+    """
+    from services.bus.lifecycle import setup_logging
+    from services.robot_io.backends import make_robot
+    from services.robot_io.service import ServiceConfig, serve
+
+    setup_logging()
+    if backend == "ur5":
+        from services.robot_io.ur5.cli import ur5_robot
+        from services.robot_io.ur5.driver import UR5SetupError
+
+        robot = ur5_robot(task, hosts, table_frame, dry_run, ur5_config, clock, dlo, m)
+        try:
+            serve(robot, ServiceConfig(clock=clock), bus_config)
+        except UR5SetupError as e:  # no robot, or the table file lacks what the task needs: exit 1, say why
+            raise click.ClickException(str(e)) from None
+        return
+    robot = make_robot(backend, task, dlo=dlo, features=m)
+    serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz), bus_config)
+
+
+@click.command()
+@click.option("--task", type=TASK, required=True)
+@dlo_options(default="train", many=True)
+@click.option("--samples-per-dlo", type=click.IntRange(1), default=3000, show_default=True)
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Same seed, same data.")
+@click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
+@click.option("--episode-steps", type=click.IntRange(1), default=300, show_default=True,
+              help="Control steps (0.1 s) from each straight start.")
+@click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Output .npz (written under a .part name and renamed when complete).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def collect(task, dlos, samples_per_dlo, seed, workers, episode_steps, m, out, quiet):
+    """Random end motions on the twin, recorded at 10 Hz, into a dataset for `dlo train`.
+
+    \b
+    Examples:
+      dlo collect --task 2d --dlo train --samples-per-dlo 3000 --seed 0 --workers 2 --out data/train-2d.npz
+      dlo collect --task 3d --dlo test --samples-per-dlo 10000 --seed 1 --out data/test-3d.npz
+    Arrays: x, x_dot (N, m, l), r_dot (N, n), ends_pos (N, 2, 3), ends_quat (N, 2, 4), dlo_id (N,),
+    episode, step, grip_error_m, max_bend_rad; dt_s; meta (JSON). See services/robot_io/dataset.py.
+    """
+    from services.robot_io.collect import CollectConfig
+    from services.robot_io.collect import collect as run
+    from services.robot_io.dataset import check_dataset
+
+    cfg = CollectConfig(task=task, samples_per_dlo=samples_per_dlo, seed=seed, workers=workers,
+                        episode_steps=episode_steps, features=m)
+    started = time.perf_counter()
+    ds = run(cfg, dlos, out, progress=not quiet, command=shlex.join(["dlo", "collect", *sys.argv[2:]]))
+    problems = check_dataset(ds)
+    click.echo(f"{out}: {len(ds)} samples of {len(dlos)} object(s) in {time.perf_counter() - started:.1f} s"
+               + ("" if not problems else "; PROBLEMS: " + "; ".join(problems)))
+    if problems:
+        sys.exit(1)
+
+
+@click.group()
+def goals():
+    """Goal shapes for the twin: make them, look at them."""
+
+
+@goals.command("make")
+@click.option("--task", type=TASK, required=True)
+@dlo_options(default="test")
+@click.option("--count", type=click.IntRange(1), default=100, show_default=True)
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
+@click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m")
+@click.option("--motion-s", type=(float, float), default=(5.0, 15.0), show_default=True,
+              help="Range of the random motion before each goal, s.")
+@click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True,
+              help="Spawned processes (the goals do not depend on it).")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def goals_make(task, dlo, count, seed, m, motion_s, workers, out):
+    """Feasible goals from the object's own random motion, each from the straight start.
+
+    \b
+    Examples:
+      dlo goals make --task 2d --dlo test --count 100 --seed 1 --out goals-2d.json
+      dlo goals make --task 3d --dlo-seed 5 --count 20 --out goals-3d-random.json
+    """
+    from tqdm import tqdm
+
+    from services.robot_io.goals import make_goals
+
+    with tqdm(total=count, unit="goal", desc=f"goals {task}") as bar:
+        gf = make_goals(task, dlo, count, seed=seed, m=m, motion_s=motion_s, workers=workers,
+                        on_goal=lambda g: bar.update(1))
+    gf.save(out)
+    start = gf.start.positions
+    errors = [sum((a - b) ** 2 for g_row, s_row in zip(g.positions, start) for a, b in zip(g_row, s_row)) ** 0.5
+              for g in gf.goals]
+    click.echo(f"{out}: {count} goals of {dlo.name} ({dlo.length_m} m); error from the start "
+               f"{min(errors) * 100:.0f}-{max(errors) * 100:.0f} cm (median {sorted(errors)[len(errors) // 2] * 100:.0f})")
+
+
+@goals.command("show")
+@click.argument("path", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+def goals_show(path):
+    """Summarise a goals file."""
+    from services.robot_io.goals import load_goals
+
+    gf = load_goals(path)
+    click.echo(f"task {gf.task}, m = {gf.m}, object {gf.object.name} ({gf.object.length_m} m), seed {gf.seed}, "
+               f"{len(gf.goals)} goals")
+    for g in gf.goals[:10]:
+        click.echo(f"  {g.index}: after {g.motion_s:.1f} s, ends at {[[round(v, 3) for v in p] for p in g.ends_pos]}")

@@ -1,0 +1,121 @@
+"""The safety layer every backend applies before moving: pure functions, no I/O.
+
+    limits = SafetyLimits.for_task("2d", length_m=0.55)
+    applied, reasons = apply_safety(task_spec("2d"), r_dot, ends_pos, limits, dt_s=0.1)
+
+In order: per-axis speed limits, the separation guard (the ends are never driven further apart than the
+object allows, nor into each other), and the workspace box (an end never leaves it within the step).
+Each change is reported in `reasons`, which the state message carries as `clip_reasons`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from schemas.tasks import ANGULAR_AXES, TaskSpec, task_spec
+from services.robot_io.kinematics import end_twists, task_vector
+
+MAX_SEPARATION_RATIO = 0.92
+"""The chain cannot stretch: ends more than about 0.92 × length apart tear it off a gripper."""
+
+
+class SafetyLimits(BaseModel):
+    max_linear_m_s: float = Field(0.1, gt=0.0, description="per linear axis, m/s")
+    max_angular_rad_s: float = Field(1.0, gt=0.0, description="per angular axis, rad/s")
+    workspace_min_m: tuple[float, float, float] = Field((-1.0, -1.0, 0.3), description="box corner x y z, m")
+    workspace_max_m: tuple[float, float, float] = Field((1.0, 1.0, 1.7), description="box corner x y z, m")
+    max_separation_m: float = Field(0.5, gt=0.0, description="ends are never driven further apart, m")
+    min_separation_m: float = Field(0.03, ge=0.0, description="ends are never driven closer, m")
+
+    @classmethod
+    def for_task(cls, task: str, length_m: float, **overrides) -> "SafetyLimits":
+        """Limits for an object of `length_m` in `task`: separation within [0.1, 0.92] × length."""
+        spec = task_spec(task)
+        values: dict = dict(max_separation_m=MAX_SEPARATION_RATIO * length_m, min_separation_m=0.1 * length_m)
+        if spec.l == 2:  # the table plane: the height is not driven
+            values.update(workspace_min_m=(-1.0, -1.0, -1.0), workspace_max_m=(1.0, 1.0, 1.0))
+        values.update(overrides)
+        return cls(**values)
+
+
+def check_command(task: TaskSpec, r_dot) -> np.ndarray:
+    """ṙ as a float array, or ValueError saying what is wrong with it (wrong length, NaN, infinite)."""
+    arr = np.asarray(r_dot, dtype=float)
+    if arr.shape != (task.n,):
+        raise ValueError(f"r_dot has shape {arr.shape}; task {task.name} needs ({task.n},)")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("r_dot has NaN or infinite entries")
+    return arr
+
+
+def clip_speeds(task: TaskSpec, r_dot: np.ndarray, limits: SafetyLimits) -> tuple[np.ndarray, list[str]]:
+    """Each axis within its bound (linear m/s, angular rad/s); the other axes untouched."""
+    bound = np.array([limits.max_angular_rad_s if ang else limits.max_linear_m_s for ang in task.angular_mask])
+    out = np.clip(r_dot, -bound, bound)
+    reasons = [f"{name} {r:+.3f} -> {o:+.3f} (speed limit)"
+               for name, r, o in zip(task.dof_names, r_dot, out) if r != o]
+    return out, reasons
+
+
+def clip_workspace(twists: np.ndarray, ends_pos: np.ndarray, limits: SafetyLimits,
+                   dt_s: float) -> tuple[np.ndarray, list[str]]:
+    """Slow each linear axis so that no end leaves the box by the end of the step."""
+    out = twists.copy()
+    lo, hi = np.array(limits.workspace_min_m), np.array(limits.workspace_max_m)
+    reasons = []
+    for end in range(2):
+        for axis in range(3):
+            v, p = out[end, axis], ends_pos[end, axis]
+            if v > 0 and p + v * dt_s > hi[axis]:
+                out[end, axis] = max(0.0, (hi[axis] - p) / dt_s)
+            elif v < 0 and p + v * dt_s < lo[axis]:
+                out[end, axis] = min(0.0, (lo[axis] - p) / dt_s)
+            if out[end, axis] != v:
+                reasons.append(f"end{end}.{'xyz'[axis]} held at the workspace edge")
+    return out, reasons
+
+
+def clip_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[bool, bool], limits: SafetyLimits,
+                    dt_s: float) -> tuple[np.ndarray, list[str]]:
+    """Remove the part of the ends' relative velocity along their chord that would leave
+    [min_separation_m, max_separation_m] (to first order over the step), shared by the movable ends."""
+    chord = ends_pos[1] - ends_pos[0]
+    dist = float(np.linalg.norm(chord))
+    if dist < 1e-9 or not any(movable):
+        return twists, []
+    u = chord / dist
+    rate = float((twists[1, :3] - twists[0, :3]) @ u)  # d|chord|/dt, m/s
+    allowed_hi = max(0.0, (limits.max_separation_m - dist) / dt_s)
+    allowed_lo = min(0.0, (limits.min_separation_m - dist) / dt_s)
+    new_rate = min(max(rate, allowed_lo), allowed_hi)
+    if new_rate == rate:
+        return twists, []
+    excess = rate - new_rate
+    out = twists.copy()
+    share = np.array(movable, dtype=float) / sum(movable)
+    out[0, :3] += share[0] * excess * u
+    out[1, :3] -= share[1] * excess * u
+    why = "over-stretch" if excess > 0 else "ends too close"
+    limit = limits.max_separation_m if excess > 0 else limits.min_separation_m
+    return out, [f"{why}: separation rate {rate:+.3f} -> {new_rate:+.3f} m/s at {dist:.3f} m (limit {limit:.3f} m)"]
+
+
+def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimits,
+                 dt_s: float) -> tuple[np.ndarray, list[str]]:
+    """The velocity to apply for `dt_s` and why it differs from `r_dot` (empty: unchanged).
+
+    Raises ValueError for a command that must not be applied at all (wrong length, non-finite)."""
+    r = check_command(task, r_dot)
+    r, reasons = clip_speeds(task, r, limits)
+    ends_pos = np.asarray(ends_pos, dtype=float)
+    twists = end_twists(task, r)
+    movable = tuple(any(a not in ANGULAR_AXES for a in axes) for axes in task.end_axes)
+    twists, why = clip_separation(twists, ends_pos, movable, limits, dt_s)
+    reasons += why
+    twists, why = clip_workspace(twists, ends_pos, limits, dt_s)  # last: the box is a hard limit
+    reasons += why
+    if why and clip_separation(twists, ends_pos, movable, limits, dt_s)[1]:
+        twists[:, :3] = 0.0  # the box and the separation guard disagree: do not translate at all
+        reasons.append("translation stopped: workspace edge and separation limit conflict")
+    return task_vector(task, twists), reasons

@@ -1,0 +1,172 @@
+"""The robot_io service: velocity commands from the bus in, the robot's state (and the twin's features) out.
+
+wall clock: a drift-free 10 Hz loop applies the newest command if it is fresher than 0.3 s, else holds
+            still (deadman).
+sim clock:  lockstep: each command is one step of its duration (0.1 s), answered by one state with
+            command_seq = that command's seq and one features message with the same step. At start, and
+            every 0.5 s of wall time without commands, the latest state and features are published
+            again unchanged, so a controller that starts later sees where things are.
+A command for another task, or one that does not decode, is not applied: it is logged and the
+service's health turns "degraded" with the reason (back to "running" at the next good command).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from schemas.keys import FEATURES_TWIN, ROBOT_COMMAND, ROBOT_STATE
+from schemas.messages import EndEffectorState, FeaturePositions, VelocityCommand
+from services.bus.config import BusConfig
+from services.bus.lifecycle import Service, run_service
+from services.bus.typed import Invalid
+from services.robot_io.robot import AppliedAction, Robot, RobotState
+
+log = logging.getLogger("dlo.robot_io")
+
+
+class ServiceConfig(BaseModel):
+    name: str = Field("robot_io", pattern=r"^[A-Za-z0-9_\-]+$")
+    clock: Literal["wall", "sim"] = "wall"
+    period_s: float = Field(0.1, gt=0, le=1.0, description="wall clock: loop period, s")
+    deadman_s: float = Field(0.3, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
+    idle_republish_s: float = Field(0.5, gt=0, le=10.0, description="sim clock: republish the state when idle this long, s")
+    camera: bool = Field(False, description="twin: also publish camera frames of each state on CAMERA_FRAME "
+                                            "(services/vision/publisher.py)")
+    camera_hz: float = Field(10.0, gt=0, le=60.0, description="camera frame rate in simulated time, Hz")
+
+
+class RobotIO:
+    """The shell around one connected robot; `run()` until the service is asked to stop."""
+
+    def __init__(self, robot: Robot, cfg: ServiceConfig, svc: Service):
+        self.robot, self.cfg, self.svc, self.bus = robot, cfg, svc, svc.bus
+        self.task = robot.task
+        self.step = 0
+        self.seq = 0
+        self._lock = threading.Lock()
+        self._newest: tuple[VelocityCommand, float] | None = None  # wall clock: command, monotonic arrival
+        self._queue: queue.Queue[VelocityCommand] = queue.Queue()  # sim clock
+        self._degraded = ""
+        self._last: tuple[EndEffectorState, FeaturePositions | None] | None = None
+        self.state_pub = self.bus.publisher(ROBOT_STATE)
+        self.features_pub = self.bus.publisher(FEATURES_TWIN)
+        self.bus.subscribe(ROBOT_COMMAND, self._on_command, on_invalid=self._on_invalid)
+        self.camera = None
+        if cfg.camera:
+            if robot.name != "twin":
+                raise ValueError(f"--camera renders the twin; backend {robot.name} has no simulated scene")
+            from services.vision.publisher import CameraPublisher
+
+            self.camera = CameraPublisher(robot, self.bus, cfg.camera_hz)
+
+    # ---- commands in ------------------------------------------------------------------------------------
+    def _on_command(self, cmd: VelocityCommand) -> None:
+        if cmd.task != self.task.name:
+            self._degrade(f"command {cmd.seq} is for task {cmd.task}, this robot runs {self.task.name}: not applied")
+            return
+        if self.cfg.clock == "sim":
+            self._queue.put(cmd)
+        else:
+            with self._lock:
+                self._newest = (cmd, time.monotonic())
+
+    def _on_invalid(self, bad: Invalid) -> None:
+        self._degrade(f"invalid command on {bad.key}: {bad.error}: not applied")
+
+    def _degrade(self, reason: str) -> None:
+        log.warning(reason)
+        self._degraded = reason
+        self.bus.health(self.cfg.name, "degraded", reason[:1000])
+
+    # ---- state out --------------------------------------------------------------------------------------
+    def publish(self, state: RobotState, applied: AppliedAction | None, command_seq: int | None) -> None:
+        r_dot = np.zeros(self.task.n) if applied is None else applied.r_dot
+        reasons = [] if applied is None else [r[:200] for r in applied.reasons[:16]]
+        msg = EndEffectorState(
+            task=self.task.name, seq=self.seq, step=self.step, sim_time_s=state.sim_time_s,
+            ends_pos=state.ends_pos.tolist(), ends_quat=state.ends_quat.tolist(), r_dot_applied=r_dot.tolist(),
+            command_seq=command_seq, clipped=bool(applied and applied.clipped), clip_reasons=reasons,
+            fault=state.fault[:500])
+        features = None
+        if state.features is not None:
+            features = FeaturePositions(source="twin", seq=self.seq, step=self.step, sim_time_s=state.sim_time_s,
+                                        positions=state.features.tolist())
+        self._send(msg, features)
+        if self.camera is not None:
+            self.camera.after_state(self.step, state.sim_time_s)
+        self.seq += 1
+
+    def _send(self, msg: EndEffectorState, features: FeaturePositions | None) -> None:
+        self.state_pub.put(msg)
+        if features is not None:
+            self.features_pub.put(features)
+        self._last = (msg, features)
+
+    def apply(self, r_dot: np.ndarray, duration_s: float, command_seq: int | None) -> None:
+        """One step of the robot, then its state on the bus."""
+        try:
+            applied = self.robot.send_action(r_dot, duration_s)
+        except ValueError as e:
+            self._degrade(f"command {command_seq} refused: {e}")
+            return
+        self.step += 1
+        if command_seq is not None and self._degraded:
+            self._degraded = ""
+            self.bus.health(self.cfg.name, "running", "commands accepted again")
+        self.publish(self.robot.get_state(), applied, command_seq)
+
+    # ---- loops ------------------------------------------------------------------------------------------
+    def run(self) -> None:
+        self.publish(self.robot.get_state(), None, None)
+        (self._run_sim if self.cfg.clock == "sim" else self._run_wall)()
+
+    def _run_wall(self) -> None:
+        period, stop = self.cfg.period_s, self.svc.stop
+        next_tick = time.monotonic()
+        while not stop.is_set():
+            with self._lock:
+                newest = self._newest
+            if newest is not None and time.monotonic() - newest[1] <= self.cfg.deadman_s:
+                self.apply(np.asarray(newest[0].r_dot, dtype=float), period, newest[0].seq)
+            else:
+                self.apply(np.zeros(self.task.n), period, None)
+            next_tick += period
+            late = time.monotonic() - next_tick
+            if late > period:  # fell behind (a slow step): start again from now rather than rush
+                log.warning("loop %.0f ms late; skipping ahead", late * 1000)
+                next_tick = time.monotonic()
+            stop.wait(max(0.0, next_tick - time.monotonic()))
+
+    def _run_sim(self) -> None:
+        stop = self.svc.stop
+        while not stop.is_set():
+            try:
+                cmd = self._queue.get(timeout=self.cfg.idle_republish_s)
+            except queue.Empty:
+                if self._last is not None and not stop.is_set():
+                    self._send(*self._last)
+                    if self.camera is not None:
+                        self.camera.republish()
+                continue
+            self.apply(np.asarray(cmd.r_dot, dtype=float), cmd.duration_s, cmd.seq)
+
+
+def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threading.Event | None = None) -> None:
+    """Connect the robot, run the service until SIGINT/SIGTERM (or `stop`), then stop and disconnect it."""
+    robot.connect()
+    try:
+        with run_service(cfg.name, bus_config, stop) as svc:
+            svc.log.info("%s backend, task %s, %s clock", robot.name, robot.task.name, cfg.clock)
+            if hasattr(robot, "attach_bus"):  # a backend with bus duties of its own (ur5: robot/fault, robot/clear)
+                robot.attach_bus(svc.bus)
+            RobotIO(robot, cfg, svc).run()
+    finally:
+        robot.stop()
+        robot.disconnect()

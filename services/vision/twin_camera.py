@@ -1,0 +1,95 @@
+"""The twin's camera: dresses a TwinRobot's PyBullet world like the paper's rig and renders its frames.
+
+    camera = TwinCamera(robot)                 # robot: a connected TwinRobot
+    frame = camera.render()                    # services.vision.frames.Frame (BGR, depth in 3D, camera)
+    msg = camera.frame_message(seq=0, step=3)  # a CameraFrame for the bus
+
+2D: a calibrated RGB camera above the table; 3D: an RGB-D camera in front of the hanging object. The
+object gets a cable colour, red spherical markers at its features, a gripper at each end, a textured
+table (and a wall behind the hanging object). All of it is visual only: the physics is untouched (the
+twin's own visual-only table plane is moved out of sight: the camera draws its table as a backdrop).
+The twin rebuilds its world on reset(); the dressing follows (it is redone when the chain changes).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import pybullet as pb
+from pydantic import BaseModel, Field
+
+from schemas.messages import CameraFrame
+from services.vision.frames import Frame, encode_frame
+from services.vision.render import CABLE_RGBA, Backdrop, CameraSetup, Grippers, Markers, Renderer, table_plane, wall_plane
+
+
+class TwinCameraConfig(BaseModel):
+    camera: CameraSetup | None = Field(None, description="None: the task's default camera (CameraSetup.for_task)")
+    marker_radius_m: float | None = Field(None, gt=0, description="None: 11 mm, or 4 mm more than the object's radius")
+    encoding: Literal["jpeg", "png"] = Field("jpeg", description="colour image compression on the bus")
+    jpeg_quality: int = Field(90, ge=10, le=100)
+    seed: int = Field(0, description="lighting and sensor noise draws")
+
+
+def _scenery(client: int, exclude: int) -> list[int]:
+    """Bodies that are only drawn: static (mass 0) and without collision shapes (moving them moves nothing)."""
+    bodies = [pb.getBodyUniqueId(i, physicsClientId=client) for i in range(pb.getNumBodies(physicsClientId=client))]
+    return [b for b in bodies if b != exclude and pb.getNumJoints(b, physicsClientId=client) == 0
+            and pb.getDynamicsInfo(b, -1, physicsClientId=client)[0] == 0
+            and not pb.getCollisionShapeData(b, -1, physicsClientId=client)]
+
+
+def marker_radius_for(diameter_m: float) -> float:
+    """Markers must stand out of the object all round: 11 mm, or 4 mm more than its radius."""
+    return max(0.011, diameter_m / 2 + 0.004)
+
+
+class TwinCamera:
+    def __init__(self, robot, config: TwinCameraConfig | None = None):
+        self.robot = robot
+        self.config = config or TwinCameraConfig()
+        self.setup = self.config.camera or CameraSetup.for_task(robot.task.name)
+        self.marker_radius_m = self.config.marker_radius_m or marker_radius_for(robot.config.dlo.diameter_m)
+        self.rng = np.random.default_rng(self.config.seed)
+        planes = [table_plane(3.0, 0.0)] + ([wall_plane()] if robot.task.l == 3 else [])
+        self.backdrop = Backdrop(self.setup.model(), planes)
+        self._dressed_chain = None
+        self.renderer: Renderer | None = None
+
+    def _dress(self) -> None:
+        robot, c = self.robot, self.robot.client
+        chain = robot.chain
+        if chain is None:
+            raise RuntimeError("the twin is not connected")
+        if chain is self._dressed_chain:
+            return
+        for link in range(-1, pb.getNumJoints(chain.body, physicsClientId=c)):
+            pb.changeVisualShape(chain.body, link, rgbaColor=list(CABLE_RGBA), physicsClientId=c)
+        for body in _scenery(c, exclude=chain.body):
+            # the twin's own table plane: replaced by the camera's backdrop (same place, far cheaper to draw)
+            pb.resetBasePositionAndOrientation(body, [0, 0, -100.0], [0, 0, 0, 1], physicsClientId=c)
+        self.markers = Markers(c, len(robot.feature_s_m), self.marker_radius_m)
+        self.grippers = Grippers(c, robot.config.dlo.diameter_m / 2)
+        if self.renderer is None or self.renderer.client != c:
+            self.renderer = Renderer(c, self.setup, self.backdrop)
+        self._dressed_chain = chain
+
+    def render(self) -> Frame:
+        """A frame of the twin as it is now, with the camera it was taken with."""
+        self._dress()
+        robot = self.robot
+        features = robot.observe().features  # (m, 3)
+        self.markers.place(features)
+        state = robot.get_state()
+        self.grippers.place(state.ends_pos, state.ends_quat)
+        img = self.renderer.render(self.rng)
+        plane = float(np.mean(features[:, 2])) if robot.task.l == 2 else None
+        return Frame(bgr=img.bgr, camera=self.renderer.camera, depth_m=img.depth_m, plane_z_m=plane,
+                     marker_radius_m=self.marker_radius_m, sim_time_s=state.sim_time_s)
+
+    def frame_message(self, seq: int, step: int | None = None, frame: Frame | None = None) -> CameraFrame:
+        frame = frame or self.render()
+        frame.seq, frame.step = seq, step
+        return encode_frame(frame, encoding=self.config.encoding, jpeg_quality=self.config.jpeg_quality,
+                            camera_name="front" if self.robot.task.l == 3 else "top")

@@ -1,0 +1,78 @@
+"""`dlo eval` end to end on a few short cases: every output file, the same outcome in process and
+through the real services, and a controller service that runs the same start phase as the harness."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from services.experiment.cli import eval_command
+from services.robot_io.goals import load_goals, make_goals
+from services.robot_io.twin.catalogue import resolve_one
+
+
+@pytest.fixture(scope="module")
+def goals_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("goals") / "goals-2d.json"
+    make_goals("2d", resolve_one("test"), count=2, seed=7, motion_s=(3.0, 4.0)).save(path)
+    return path
+
+
+def run_eval(*args) -> None:
+    result = CliRunner().invoke(eval_command, [*args, "--quiet"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+
+
+def read_cases(out):
+    return [json.loads(line) for line in (out / "cases.jsonl").read_text().splitlines()]
+
+
+def test_a_small_eval_writes_every_file(goals_file, tmp_path):
+    out = tmp_path / "ours"
+    run_eval("--task", "2d", "--method", "ours", "--goals", str(goals_file), "--out", str(out),
+             "--workers", "2", "--budget-s", "4", "--eta2", "60")
+    assert {p.name for p in out.iterdir()} >= {"cases.jsonl", "summary.json", "table.md", "errors.png"}
+    cases = read_cases(out)
+    assert [c["index"] for c in cases] == [0, 1]
+    for c in cases:
+        assert len(c["errors_m"]) == 41                        # t = 0, 0.1, …, 4 s
+        assert c["final_error_m"] == pytest.approx(c["errors_m"][-1], abs=1e-6)
+        assert c["errors_m"][-1] < c["initial_error_m"]        # it controls toward the goal
+        assert 0 < c["start_phase_s"] <= 3.0                   # planar: the start phase ran first
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["task"] == "2d" and summary["method"] == "ours" and summary["cases"] == 2
+    assert summary["successes"] == sum(c["success"] for c in cases)
+    assert summary["offline_samples"] > 0
+    assert summary["parameters"]["online"]["eta2"] == 60       # a flag reaches the method
+    for key in ("avg_task_error_cm", "avg_task_time_s"):
+        assert key in summary
+    assert "| Ours (twin) |" in (out / "table.md").read_text()
+    assert (out / "errors.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_wls_and_replay_run_without_a_model(goals_file, tmp_path):
+    for method, budget in (("wls", "6"), ("replay", "3")):
+        run_eval("--task", "2d", "--method", method, "--goals", str(goals_file), "--out", str(tmp_path / method),
+                 "--cases", "1-1", "--workers", "1", "--budget-s", budget)
+        assert json.loads((tmp_path / method / "summary.json").read_text())["offline_samples"] == 0
+    (wls,), (replay,) = read_cases(tmp_path / "wls"), read_cases(tmp_path / "replay")
+    assert len(wls["errors_m"]) == 61
+    assert wls["probe_end_s"] == pytest.approx(wls["start_phase_s"] + 2 * 2 * 6 * 0.1)  # each DoF in turn, + then −
+    goal = load_goals(goals_file).goals[1]
+    start = load_goals(goals_file).start
+    before = np.linalg.norm(np.subtract(start.ends_pos, goal.ends_pos))
+    assert np.linalg.norm(np.subtract(replay["final_ends_pos"], goal.ends_pos)) < 0.5 * before  # heading there
+
+
+def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):
+    args = ["--task", "2d", "--method", "ours", "--goals", str(goals_file), "--cases", "1", "--budget-s", "3"]
+    run_eval(*args, "--out", str(tmp_path / "local"), "--workers", "1")
+    run_eval(*args, "--out", str(tmp_path / "bus"), "--via-bus")
+    (local,), (bus,) = read_cases(tmp_path / "local"), read_cases(tmp_path / "bus")
+    assert bus["via_bus"] and bus["success"] == local["success"]
+    assert bus["final_error_m"] == pytest.approx(local["final_error_m"], abs=1e-6)
+    assert bus["updates"] == local["updates"] > 0              # the online update acted the same number of times
+    assert np.allclose(bus["errors_m"], local["errors_m"], atol=1e-6)

@@ -1,0 +1,83 @@
+"""The safety layer: speed limits per axis, the workspace box, the separation guard, refused commands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas.tasks import task_spec
+from services.robot_io.safety import SafetyLimits, apply_safety
+from services.robot_io.twin import TwinConfig, TwinRobot
+
+TASK2D, REAL2D = task_spec("2d"), task_spec("real2d")
+LIMITS = SafetyLimits.for_task("2d", length_m=0.5)  # separation within [0.05, 0.46] m
+ENDS = np.array([[-0.2, 0.0, 0.0], [0.2, 0.0, 0.0]])  # 0.4 m apart
+
+
+def test_each_axis_is_clipped_to_its_own_bound_and_says_so():
+    applied, reasons = apply_safety(TASK2D, [0.3, -0.02, -2.0, 0.0, 0.0, 0.5], ENDS, LIMITS, 0.1)
+    assert applied == pytest.approx([0.1, -0.02, -1.0, 0.0, 0.0, 0.5])
+    assert len(reasons) == 2 and "end0.vx" in reasons[0] and "end0.wz" in reasons[1]
+    untouched, none = apply_safety(TASK2D, [0.01, 0, 0.1, 0, 0, 0], ENDS, LIMITS, 0.1)
+    assert none == [] and untouched == pytest.approx([0.01, 0, 0.1, 0, 0, 0])
+
+
+def test_an_end_stops_at_the_workspace_edge():
+    ends = np.array([[-0.1, 0.995, 0.0], [0.1, 0.9, 0.0]])
+    applied, reasons = apply_safety(TASK2D, [0.0, 0.1, 0.0, 0.0, -0.1, 0.0], ends, LIMITS, 0.1)
+    assert applied[1] == pytest.approx(0.05)  # reaches y = 1.0 exactly at the end of the step
+    assert applied[4] == pytest.approx(-0.1)  # the other end's motion is not an issue
+    assert any("workspace" in r for r in reasons)
+    outside = np.array([[-0.1, 1.2, 0.0], [0.1, 0.9, 0.0]])
+    back, _ = apply_safety(TASK2D, [0.0, -0.1, 0.0, 0.0, 0.0, 0.0], outside, LIMITS, 0.1)
+    assert back[1] == pytest.approx(-0.1)  # moving back in is allowed
+
+
+def test_the_ends_are_never_pulled_further_apart_than_the_object_allows():
+    # 0.45 m apart, limit 0.46: pulling apart at 0.2 m/s relative is cut to 0.1 m/s, shared by both ends
+    ends = np.array([[-0.225, 0.0, 0.0], [0.225, 0.0, 0.0]])
+    applied, reasons = apply_safety(TASK2D, [-0.1, 0.0, 0.0, 0.1, 0.0, 0.0], ends, LIMITS, 0.1)
+    assert applied[3] - applied[0] == pytest.approx(0.1)
+    assert applied[0] == pytest.approx(-0.05) and applied[3] == pytest.approx(0.05)
+    assert any("over-stretch" in r for r in reasons)
+    # sideways motion and moving closer pass untouched
+    applied, reasons = apply_safety(TASK2D, [0.05, 0.05, 0.0, -0.05, 0.0, 0.0], ends, LIMITS, 0.1)
+    assert reasons == [] and applied == pytest.approx([0.05, 0.05, 0.0, -0.05, 0.0, 0.0])
+
+
+def test_with_one_end_fixed_only_the_moving_end_gives_way():
+    limits = SafetyLimits.for_task("real2d", length_m=0.5)
+    ends = np.array([[-0.2275, 0.0, 0.0], [0.2275, 0.0, 0.0]])  # 0.455 m: 0.05 m/s of separation left
+    applied, reasons = apply_safety(REAL2D, [-0.1, 0.03, 0.2], ends, limits, 0.1)
+    assert applied == pytest.approx([-0.05, 0.03, 0.2])
+    assert reasons
+
+
+def test_the_ends_are_kept_from_running_into_each_other():
+    ends = np.array([[-0.03, 0.0, 0.0], [0.03, 0.0, 0.0]])  # 0.06 m, limit 0.05
+    applied, reasons = apply_safety(TASK2D, [0.1, 0.0, 0.0, -0.1, 0.0, 0.0], ends, LIMITS, 0.1)
+    assert applied[3] - applied[0] == pytest.approx(-0.1)
+    assert any("too close" in r for r in reasons)
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0, 0, 0], [np.inf, 0, 0, 0, 0, 0], [0.0] * 5])
+def test_commands_that_cannot_be_applied_raise(bad):
+    with pytest.raises(ValueError):
+        apply_safety(TASK2D, bad, ENDS, LIMITS, 0.1)
+
+
+def test_the_twin_never_lets_the_ends_exceed_the_separation_limit():
+    robot = TwinRobot(TwinConfig(task="2d"))
+    robot.connect()
+    limit = robot.limits.max_separation_m
+    apart = np.array([-0.1, 0.02, 0.0, 0.1, 0.0, 0.0])
+    for _ in range(5):  # first bring them in a little, then pull
+        robot.send_action(-apart)
+    seps, clipped = [], []
+    for _ in range(20):
+        applied = robot.send_action(apart)
+        clipped.append(applied.clipped)
+        seps.append(np.linalg.norm(robot.ends_pos[1] - robot.ends_pos[0]))
+    robot.disconnect()
+    assert max(seps) <= limit + 1e-4  # the first-order guard may overshoot by the sideways motion only
+    assert clipped[-1] and max(seps) > limit - 0.01
