@@ -10,15 +10,22 @@ import click
 from services.bus.config import DEFAULT_CONNECT, BusConfig
 
 
-def bus_options(func):
-    """Adds --connect, --rig, --mode and --bus-config, and passes `bus_config: BusConfig` to the command."""
+def bus_options(func=None, *, default_mode: str = "peer"):
+    """Adds --connect, --rig, --mode and --bus-config, and passes `bus_config: BusConfig` to the command.
+
+    Long-running services default to peer mode; short-lived tools (`@bus_options(default_mode="client")`)
+    route through the router, which already knows every subscriber, so a message they put and then exit
+    after reaches all of them (the recorder too), not only the first peer that was discovered.
+    """
+    if func is None:
+        return functools.partial(bus_options, default_mode=default_mode)
 
     @click.option("--connect", envvar="DLO_CONNECT", default=DEFAULT_CONNECT, show_default=True,
                   help="Zenoh endpoint of the router (env DLO_CONNECT).")
     @click.option("--rig", envvar="DLO_RIG", default="sim", show_default=True,
                   help="Namespace of the keys: dlo/<rig>/... (env DLO_RIG).")
     @click.option("--mode", type=click.Choice(["peer", "client"]), default=None,
-                  help="[default: peer, or the --bus-config file's] peer: talk directly to other services once the router introduced them; "
+                  help=f"[default: {default_mode}, or the --bus-config file's] peer: talk directly to other services once the router introduced them; "
                        "client: route everything through the router (needed when it enforces access control).")
     @click.option("--bus-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
                   help="JSON file with BusConfig fields (see deploy/bus/); command-line flags win.")
@@ -27,7 +34,7 @@ def bus_options(func):
         if bus_config is not None:
             cfg = BusConfig.from_file(bus_config, connect=[connect], rig=rig, mode=mode)
         else:
-            cfg = BusConfig(connect=[connect], rig=rig, mode=mode or "peer")
+            cfg = BusConfig(connect=[connect], rig=rig, mode=mode or default_mode)
         return func(*args, bus_config=cfg, **kwargs)
 
     return wrapper

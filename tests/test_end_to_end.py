@@ -28,12 +28,17 @@ def dlo(*args, endpoint, timeout=120, **kwargs) -> subprocess.CompletedProcess:
                           timeout=timeout, env={**os.environ, "DLO_CONNECT": endpoint, "PYTHONUNBUFFERED": "1"}, **kwargs)
 
 
+def start_goals_make(out) -> subprocess.Popen:
+    """`dlo goals make` of the 2D test object's goal in the background (it takes a while; the stack starts meanwhile)."""
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
+                             "--count", "1", "--seed", "2", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
 def test_a_goal_from_goals_make_succeeds_and_the_run_is_recorded(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     goals, run_dir, rec = tmp_path / "goals.json", tmp_path / "run", tmp_path / "rec"
-    maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
-                              "--count", "1", "--seed", "2", "--out", str(goals)], cwd=ROOT,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    maker = start_goals_make(goals)
     up = dlo("up", "--task", "2d", "--clock", "sim", "--run-dir", str(run_dir), "--record-dir", str(rec), endpoint=endpoint)
     try:
         assert up.returncode == 0, up.stdout + up.stderr

@@ -55,7 +55,7 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 @bus_options
 def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, stop_when,
                dlo_length_m, dlo_name, dlo_seed, workspace, config_path, bus_config: BusConfig):
-    """Run the shape controller: eq. 13 at 10 Hz on the goal put on dlo/<rig>/goal.
+    """Run the shape controller at 10 Hz: ṙ = −α Ĵ⁺ Δx towards the goals put on dlo/<rig>/goal (eq. 13).
 
     Each tick it reads the newest state and features, asks the estimator for Ĵ (one query, with the last
     transition so the estimator can learn online), and publishes ṙ = −α Ĵ⁺ Δx, bounded per axis.
@@ -164,7 +164,7 @@ def _goal_from_options(goals_file, index, positions, targets, goal_id) -> GoalSh
 @click.option("--raw", default=None, help="Put this text on the goal key as it is (any client's JSON).")
 @click.option("--goal-id", default=None, help="Name of the goal (default: generated).")
 @click.option("--timeout-s", type=float, default=5.0, show_default=True, help="How long to wait for the answer, s.")
-@bus_options
+@bus_options(default_mode="client")
 def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s, raw, goal_id, timeout_s,
               bus_config: BusConfig):
     """Put a goal shape on dlo/<rig>/goal and print the controller's answer.
@@ -215,7 +215,7 @@ def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s,
 
 @goal.command("cancel")
 @click.option("--goal-id", default="", help="Cancel only this goal (default: whatever runs).")
-@bus_options
+@bus_options(default_mode="client")
 def goal_cancel(goal_id, bus_config: BusConfig):
     """Stop the running goal: the controller commands zero and reports the goal as cancelled."""
     with _open(bus_config) as session:
@@ -275,7 +275,7 @@ def wait_outcome(bus: Bus, goal_id: str | None, timeout_s: float, progress=None)
 @click.option("--goal-id", default=None, help="Wait for this goal (default: the controller's latest).")
 @click.option("--timeout-s", type=float, default=120.0, show_default=True)
 @click.option("--quiet", is_flag=True, help="Print only the outcome.")
-@bus_options
+@bus_options(default_mode="client")
 def goal_wait(goal_id, timeout_s, quiet, bus_config: BusConfig):
     """Wait for the latest goal to end; print its final task error and task time.
 
@@ -310,7 +310,7 @@ def describe_status(s: ControllerStatus) -> str:
 @click.option("--once", is_flag=True, help="Print one status and exit (1 when no controller answers).")
 @click.option("--json", "as_json", is_flag=True, help="Print the raw ControllerStatus JSON.")
 @click.option("--timeout-s", type=float, default=3.0, show_default=True, help="With --once: how long to wait, s.")
-@bus_options
+@bus_options(default_mode="client")
 def status(once, as_json, timeout_s, bus_config: BusConfig):
     """Live view of the controller: phase, goal, task error, tick timing, and why it holds.
 

@@ -157,7 +157,7 @@ def _describe(frame: ArmFrame) -> None:
 
 
 @robot.command()
-@bus_options
+@bus_options(default_mode="client")
 @click.option("--unlock", is_flag=True,
               help="Also unlock a protective stop through the UR dashboard server (UR allows it 5 s after the stop).")
 @click.option("--operator", default=lambda: os.environ.get("USER", ""), help="Your name, for the record.")
