@@ -2,12 +2,17 @@
 # The commands that made results/goals-*.json and results/control-*/ (run from the repository root):
 #   sh results/run_all.sh 2d 3d real2d
 # Each `dlo eval` writes cases.jsonl, summary.json, table.md and errors.png into its directory;
-# `python -m services.experiment.report results/control-*` prints the combined Table II.
+# `.venv/bin/python -m services.experiment.report results/control-*` prints the combined Table II.
+# The goals were never used for tuning: the two settings chosen for ours (--max-step-gain 0.1: an update
+# removes at most 10 % of the approximation error; --online-below-m 0.1: update only within 10 cm of the
+# goal) were chosen on separate goals (--seed 1000).
 set -e
 for task in "$@"; do
   [ -f results/goals-$task.json ] || .venv/bin/dlo goals make --task $task --dlo test --count 100 --seed 1 --out results/goals-$task.json
   for method in ours ours-offline wls replay; do
-    .venv/bin/dlo eval --task $task --method $method --goals results/goals-$task.json --workers 2 --quiet \
+    extra=""
+    [ $method = ours ] && extra="--max-step-gain 0.1 --online-below-m 0.1"
+    .venv/bin/dlo eval --task $task --method $method --goals results/goals-$task.json --workers 2 --quiet $extra \
       --out results/control-$task-$method
   done
 done

@@ -211,3 +211,35 @@ def test_degenerate_states_are_named():
     assert core.degenerate_state(x, np.array([[0.0, 0, 0], [1.0, 0, 0]])) == ""
     assert "ends coincide" in core.degenerate_state(x, np.array([[0.3, 0, 0], [0.3, 0, 0]]))
     assert "feature" in core.degenerate_state(x, np.array([[0.7, 0, 0], [1.0, 0, 0]]))
+
+
+def test_dof_scales_and_length_scaled_jacobians_scale_with_the_object():
+    np.testing.assert_allclose(core.dof_scales(0.5, [False, False, True, False, False, True]), [1, 1, 0.5, 1, 1, 0.5])
+    np.testing.assert_allclose(core.dof_scales(np.array([1.0, 2.0]), [True, False]), [[1, 1], [2, 1]])
+    rng = np.random.default_rng(10)
+    model = _zero_model("2d", 24, rng)
+    model.weights = rng.normal(0, 0.1, model.weights.shape)
+    model.meta["angular_scale"] = "length"
+    est = AdaptiveJacobian(model)
+    x, p, q = random_states("2d", 1, rng)
+    J1 = est.jacobian(x[0], p[0], q[0], range(8))
+    J2 = est.jacobian(2 * x[0], 2 * p[0], q[0], range(8))
+    angular = np.array([False, False, True, False, False, True])
+    np.testing.assert_allclose(J2[:, ~angular], J1[:, ~angular], atol=1e-12)
+    np.testing.assert_allclose(J2[:, angular], 2 * J1[:, angular], atol=1e-12)
+    np.testing.assert_allclose(model.jacobians(x, p, q)[0].reshape(16, 6), J1, atol=1e-12)
+
+
+def test_online_update_learns_with_length_scaled_columns():
+    rng = np.random.default_rng(11)
+    model = _zero_model("2d", 32, rng)
+    model.meta["angular_scale"] = "length"
+    est = AdaptiveJacobian(model, OnlineConfig(hold_off_s=0.0, max_speed_per_length_1_s=100.0))
+    J_true = rng.normal(0, 0.5, (8, 2, 6))
+    x, p, q = random_states("2d", 600, rng)
+    r_dots = rng.normal(0, 0.03, (600, 6))
+    for i in range(500):
+        est.update(x[i], p[i], q[i], range(8), J_true @ r_dots[i], r_dots[i], np.zeros((8, 2)))
+    errors = [np.linalg.norm(est.jacobian(x[i], p[i], q[i], range(8)) @ r_dots[i] - (J_true @ r_dots[i]).ravel())
+              / np.linalg.norm(J_true @ r_dots[i]) for i in range(500, 600)]
+    assert np.mean(errors) < 0.35

@@ -128,4 +128,4 @@ def test_models_build_collects_then_trains_then_evaluates(tmp_path, monkeypatch)
     assert [c[:2] for c in calls] == [("collect", "--task"), ("train", "--data"), ("model", "eval")]
     collect = calls[0]
     assert collect[collect.index("--dlo") + 1] == "test" and collect[collect.index("--seed") + 1] == "5"
-    assert str(tmp_path / "m" / "rbfn-3d.pt") in calls[1]
+    assert str(tmp_path / "m" / "rbfn-3d.pt") in calls[1] and "--width-scale" in calls[1]

@@ -35,6 +35,14 @@ class ControlLaw(BaseModel):
                                 error_clip_m=self.error_clip_m, rcond=self.pinv_rcond, damping=self.pinv_damping)
 
 
+class Refusals(BaseModel):
+    """What the loop does after a step the robot refused (services/controller/step.py)."""
+
+    enabled: bool = Field(False, description="block refused directions for a while (off: repeat eq. 13 as it comes)")
+    block_s: float = Field(2.0, gt=0, description="how long a refused direction stays blocked, s")
+    back_off: float = Field(0.2, ge=0, le=1, description="share of |ṙ| spent moving away from a blocked direction")
+
+
 class ControllerConfig(BaseModel):
     task: TaskName = "2d"
     clock: Literal["wall", "sim"] = Field(
@@ -43,8 +51,13 @@ class ControllerConfig(BaseModel):
     law: ControlLaw = Field(default_factory=ControlLaw)
     features_source: Literal["twin", "vision"] = Field("twin", description="which feature key to follow")
     online: bool = Field(True, description="ask the estimator to apply the online update (eq. 14) each tick")
+    online_below_m: float | None = Field(
+        None, gt=0, description="ask for the online update only while the task error is under this, m (None: "
+                                "always): far from the goal a planar object's path is bistable and an update can "
+                                "flip its branch, while near it the local model decides the final precision")
     start: StartPhase = Field(default_factory=StartPhase,
                               description="planar tasks: bend toward the goal's branch before eq. 13 (off by default)")
+    refusals: Refusals = Field(default_factory=Refusals, description="after a refused step (off by default)")
     stop_when: Literal["settled", "budget"] = Field(
         "settled", description="settled: a goal succeeds once its error settled under the tolerance; "
                                "budget: it always runs its whole time budget, as the paper scored")

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, Field
 
+from schemas.tasks import task_spec
 from services.estimator import core
 from services.estimator.model import RBFNModel, load_checkpoint, shipped_model_path
 
@@ -49,6 +50,7 @@ class AdaptiveJacobian:
         self.model = model
         self.config = config or OnlineConfig()
         self._m, self._l, self._n = model.m, model.l, model.n
+        self._angular = np.array(task_spec(model.task).angular_mask) if model.angular_scale == "length" else None
         self._version = model.version          # a hash of the offline weights: compute it once
         self._offline = np.ascontiguousarray(model.weights, dtype=np.float64)
         self._weights = self._offline.copy()
@@ -61,6 +63,8 @@ class AdaptiveJacobian:
         self._state_key: bytes | None = None    # the state θ and vec belong to
         self._theta = np.zeros(model.q)
         self._vec = np.zeros(self._w2.shape[0])  # Ŵ θ for the current weights
+        self._length_m = 0.0                     # object length estimate at the state
+        self._scales = np.ones(self._n)          # s of J = J' diag(s) at the state (ones: plain J)
         self.last_skip_reason = ""
         self.reset()
 
@@ -137,6 +141,9 @@ class AdaptiveJacobian:
             raise ValueError(f"degenerate state: {bad}")
         self._theta = core.rbf_features(phi, self._centres, self._widths, self._centres_sq)
         self._vec = self._w2 @ self._theta
+        self._length_m = float(core.object_length_estimate(x, p))
+        if self._angular is not None:
+            self._scales = core.dof_scales(self._length_m, self._angular)
         self._state_key = key
 
     def _targets(self, targets) -> list[int]:
@@ -149,7 +156,7 @@ class AdaptiveJacobian:
         """Ĵ^c (|C|·l, n) at the given state: l rows per target feature, in the order of `targets`."""
         targets = self._targets(targets)
         self._at(positions, ends_pos, ends_quat)
-        return core.target_jacobian(core.unvec_jacobians(self._vec, self._m, self._l), targets)
+        return core.target_jacobian(core.unvec_jacobians(self._vec, self._m, self._l), targets) * self._scales
 
     def update(self, positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error, dt_s: float = 0.1) -> bool:
         """Apply eq. 14 for one transition; True when the weights changed (else `last_skip_reason` says why).
@@ -181,14 +188,15 @@ class AdaptiveJacobian:
         elif not np.isfinite(task_error).all():
             reason = "non-finite task error"
         else:
-            reason = core.transition_guard(x_dot, r_dot, core.object_length_estimate(positions, ends_pos),
-                                           cfg.max_speed_per_length_1_s, cfg.min_r_dot)
+            reason = core.transition_guard(x_dot, r_dot, self._length_m, cfg.max_speed_per_length_1_s, cfg.min_r_dot)
         self.last_skip_reason = reason
         if reason:
             return False
+        # eq. 14 acts on what the weights predict, J' (= J when unscaled), driven by ṙ' = diag(s) ṙ
+        r_scaled = r_dot * self._scales
         J = core.unvec_jacobians(self._vec, self._m, self._l)
-        a = core.online_update_rates(J, r_dot, x_dot, task_error, targets, cfg.eta1, cfg.eta2).reshape(-1)
-        step = core.online_step_s(self._theta, r_dot, cfg.eta2, dt_s, cfg.max_step_gain)
+        a = core.online_update_rates(J, r_scaled, x_dot, task_error, targets, cfg.eta1, cfg.eta2).reshape(-1)
+        step = core.online_step_s(self._theta, r_scaled, cfg.eta2, dt_s, cfg.max_step_gain)
         self._w2_t.addr_(torch.from_numpy(a), torch.from_numpy(self._theta), alpha=step)
         self._vec += (step * float(self._theta @ self._theta)) * a        # = Ŵ_new θ, exactly
         self._update_count += 1

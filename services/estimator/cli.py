@@ -29,11 +29,17 @@ TASK = click.Choice(sorted(TASKS))
 @click.option("--lr", type=float, default=0.01, show_default=True, help="Adam learning rate.")
 @click.option("--representation", type=click.Choice(["relative", "absolute"]), default="relative", show_default=True,
               help="relative: φ of eq. 7 (use this); absolute: [x; r], for the ablation only.")
+@click.option("--width-scale", type=float, default=10.0, show_default=True,
+              help="σ_i = rms distance to centre i × √2 × this (the authors: 10; smaller: narrower units).")
+@click.option("--angular-scale", type=click.Choice(["none", "length"]), default="none", show_default=True,
+              help="length: learn the angular columns of J per metre of object (scale-equivariant, as the "
+                   "journal version); none: the paper's J(φ).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed and data: same model.")
 @click.option("--threads", type=int, default=1, show_default=True,
               help="torch CPU threads (more than 1 is much slower when the machine is busy).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train(data_path, out, val_data, val_fraction, q, epochs, batch_size, lr, representation, seed, threads, quiet):
+def train(data_path, out, val_data, val_fraction, q, epochs, batch_size, lr, representation, width_scale, angular_scale,
+          seed, threads, quiet):
     """Train the RBFN Jacobian model (paper §III-B) on collected transitions.
 
     k-means initialises the centres and widths, then Adam minimises SmoothL1(ẋ − Ĵṙ). Prints the
@@ -49,7 +55,8 @@ def train(data_path, out, val_data, val_fraction, q, epochs, batch_size, lr, rep
     from services.estimator.samples import load_samples
     from services.estimator.training import TrainConfig, split, train_rbfn
 
-    cfg = TrainConfig(q=q, epochs=epochs, batch_size=batch_size, lr=lr, representation=representation, seed=seed,
+    cfg = TrainConfig(q=q, epochs=epochs, batch_size=batch_size, lr=lr, representation=representation,
+                      width_scale=width_scale, angular_scale=angular_scale, seed=seed,
                       threads=threads, val_fraction=0.0 if val_data else val_fraction)
     samples = load_samples(data_path)
     if val_data:
@@ -114,6 +121,15 @@ def models():
     """The models that ship in the package (services/estimator/models/)."""
 
 
+# How the shipped models are trained, beyond the defaults (chosen by leave-one-object-out validation on the
+# training objects; see services/estimator/models/README.md).
+SHIPPED_TRAINING: dict[str, tuple[str, ...]] = {
+    "2d": ("--angular-scale", "length"),
+    "3d": ("--angular-scale", "length", "--width-scale", "3"),
+    "real2d": ("--angular-scale", "length"),
+}
+
+
 def _dlo(*args: str) -> None:
     click.echo("$ dlo " + " ".join(args))
     subprocess.run([sys.executable, "-m", "services.cli", *args], check=True)
@@ -150,7 +166,7 @@ def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, 
                 _dlo("collect", "--task", task, "--dlo", which, "--samples-per-dlo", str(count),
                      "--seed", str(seed if which == "train" else seed + 1), "--workers", str(workers), "--out", str(path))
         _dlo("train", "--data", str(files["train"]), "--val-data", str(files["test"]), "--seed", str(seed),
-             "--out", str(out_dir / f"rbfn-{task}.pt"))
+             *SHIPPED_TRAINING[task], "--out", str(out_dir / f"rbfn-{task}.pt"))
         _dlo("model", "eval", "--task", task, "--model", str(out_dir / f"rbfn-{task}.pt"), "--data", str(files["test"]))
 
 

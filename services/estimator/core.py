@@ -144,12 +144,26 @@ def relative_errors(x_dot: np.ndarray, x_dot_pred: np.ndarray, floor_m_s: float 
     return err[keep] / norm[keep], keep
 
 
-def object_length_estimate(positions: np.ndarray, ends_pos: np.ndarray) -> float:
-    """Length of the polyline p0 → x_1 → … → x_m → p1 in m: a lower bound of the object's length."""
+def object_length_estimate(positions: np.ndarray, ends_pos: np.ndarray):
+    """Length of the polyline p0 → x_1 → … → x_m → p1 in m (a lower bound of the object's length).
+
+    (..., m, l), (..., 2, 3) → (...) (a NumPy scalar for one state).
+    """
     x = np.asarray(positions, dtype=float)
-    p = np.asarray(ends_pos, dtype=float)[:, : x.shape[-1]]
-    seg = np.diff(np.concatenate([p[:1], x, p[1:]]), axis=0)
-    return float(np.sqrt((seg * seg).sum(1)).sum())
+    p = np.asarray(ends_pos, dtype=float)[..., : x.shape[-1]]
+    seg = np.diff(np.concatenate([p[..., :1, :], x, p[..., 1:, :]], axis=-2), axis=-2)
+    return np.sqrt((seg * seg).sum(-1)).sum(-1)
+
+
+def dof_scales(length_m, angular_mask) -> np.ndarray:
+    """s with J = J' diag(s): the object length (m) for angular DoF, 1 for linear ones. (...) → (..., n).
+
+    A rotation ω moves a point by ω × its lever arm, so the angular columns of J grow with the object's
+    size while φ does not see the size; J' = J diag(s)⁻¹ is as scale-invariant as φ (the journal version
+    of the paper scales the rotational columns by the length in the same way).
+    """
+    mask = np.asarray(angular_mask, dtype=bool)
+    return np.where(mask, np.asarray(length_m, dtype=float)[..., None], 1.0)
 
 
 def transition_guard(x_dot: np.ndarray, r_dot: np.ndarray, object_length_m: float,

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.tasks import task_spec
 from services.estimator import core
 
 FORMAT = "dlo.rbfn/v1"
@@ -52,6 +53,18 @@ class RBFNModel:
         return self.weights.shape[2]
 
     @property
+    def angular_scale(self) -> str:
+        """With "length" the angular Jacobian columns are predicted per metre of object (J = J' diag(s),
+        see core.dof_scales); with "none" the model is the paper's plain J(φ)."""
+        return self.meta.get("angular_scale", "none")
+
+    def dof_scales(self, positions, ends_pos) -> np.ndarray | None:
+        """s of J = J' diag(s) for these states (..., n), or None when the model predicts J itself."""
+        if self.angular_scale == "none":
+            return None
+        return core.dof_scales(core.object_length_estimate(positions, ends_pos), task_spec(self.task).angular_mask)
+
+    @property
     def version(self) -> str:
         """`rbfn-<task>@<first 12 hex of the SHA-256 of the parameters>`: names the offline weights."""
         h = hashlib.sha256()
@@ -65,12 +78,14 @@ class RBFNModel:
     def jacobians(self, positions, ends_pos, ends_quat, chunk: int = 4096) -> np.ndarray:
         """J_k for (..., m, l) states → (..., m, l, n), computed in chunks to bound memory."""
         phi = self.inputs(positions, ends_pos, ends_quat)
+        scales = self.dof_scales(positions, ends_pos)
         flat = phi.reshape(-1, phi.shape[-1])
         out = np.concatenate([
             core.feature_jacobians(core.rbf_features(flat[s:s + chunk], self.centres, self.widths), self.weights, self.l)
             for s in range(0, len(flat), chunk)
         ]) if len(flat) else np.zeros((0, self.m, self.l, self.n))
-        return out.reshape(*phi.shape[:-1], self.m, self.l, self.n)
+        J = out.reshape(*phi.shape[:-1], self.m, self.l, self.n)
+        return J if scales is None else J * scales[..., None, None, :]
 
     def predict_x_dot(self, positions, ends_pos, ends_quat, r_dot) -> np.ndarray:
         return core.predict_feature_velocities(self.jacobians(positions, ends_pos, ends_quat), np.asarray(r_dot, float))

@@ -86,7 +86,8 @@ def study_samples(pool: Samples, test: Samples, sizes: list[int], epochs: int, s
 
 
 def study_representation(train: Samples, folds: int, test_samples: int, epochs: int, seed: int) -> dict:
-    objects = train.objects()[:folds]
+    every = train.objects()
+    objects = [every[i] for i in sorted(set(np.linspace(0, len(every) - 1, min(folds, len(every))).round().astype(int)))]
     names = train.source.get("objects") or []
     rounds = []
     for obj in tqdm(objects, desc="study (b): cross-validation rounds", unit="round"):
@@ -184,6 +185,16 @@ def write_representation_report(task: str, result: dict, out: Path) -> None:
     (out / "representation.md").write_text("\n".join(lines))
 
 
+def write_readme(task: str, out: Path) -> None:
+    parts = [(out / f).read_text() for f in ("representation.md", "samples.md") if (out / f).exists()]
+    (out / "README.md").write_text(
+        f"# Offline studies of the deformation model, task {task}\n\nMade with `dlo offline-eval --task {task} "
+        f"--out {out}/` (services/estimator/offline_eval.py; options as recorded in results.json); raw numbers "
+        f"in results.json. The RBFN is trained with the authors' settings throughout (q = 256, σ × 10, plain "
+        f"J(φ)), not with the per-task settings of the shipped models (services/estimator/models/README.md).\n\n"
+        + "\n".join(p.replace("# Study", "## Study", 1) for p in parts))
+
+
 def run_offline_eval(task: str, out: Path, data_path: Path | None = None, test_data: Path | None = None,
                      single_data: Path | None = None, study: str = "all",
                      sizes: list[int] = (100, 300, 1000, 3000, 10000), test_samples: int = 10_000,
@@ -212,10 +223,6 @@ def run_offline_eval(task: str, out: Path, data_path: Path | None = None, test_d
         results["representation"] = study_representation(train, folds, test_samples, epochs, seed)
         write_representation_report(task, results["representation"], out)
     results_file.write_text(json.dumps(results, indent=1))
-    parts = [(out / f).read_text() for f in ("representation.md", "samples.md") if (out / f).exists()]
-    (out / "README.md").write_text(
-        f"# Offline studies of the deformation model, task {task}\n\nMade with `dlo offline-eval --task {task} "
-        f"--out {out}/` (services/estimator/offline_eval.py); raw numbers in results.json.\n\n"
-        + "\n".join(p.replace("# Study", "## Study", 1) for p in parts))
+    write_readme(task, out)
     print(f"wrote {out}/", flush=True)
     return results

@@ -85,14 +85,15 @@ class JacobianServer:
                 reset = self.dirty = True
             self.goal_id = request.goal_id
         updated, skipped = False, ""
+        state = (np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
+                 np.asarray(request.ends_quat, dtype=float))
         if request.online and request.transition is not None:
             t = request.transition
             task_error = request.task_error if request.task_error is not None else np.zeros((len(request.targets), est.l))
-            updated = est.update(request.positions, request.ends_pos, request.ends_quat, request.targets,
-                                 t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
+            updated = est.update(*state, request.targets, t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
             skipped = "" if updated else est.last_skip_reason
             self.dirty |= updated
-        J = est.jacobian(request.positions, request.ends_pos, request.ends_quat, request.targets)
+        J = est.jacobian(*state, request.targets)
         if not np.isfinite(J).all():
             raise ValueError("the Jacobian is not finite at this state")
         self.served += 1

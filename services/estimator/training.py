@@ -24,6 +24,9 @@ from schemas.tasks import task_spec
 class TrainConfig(BaseModel):
     q: int = Field(256, ge=1, description="number of Gaussian units")
     representation: Literal["relative", "absolute"] = Field("relative", description="φ of eq. 7, or [x; r] (ablation)")
+    angular_scale: Literal["none", "length"] = Field(
+        "none", description="length: learn the angular Jacobian columns per metre of object (J = J' diag(s), "
+                            "core.dof_scales; the journal version); none: the paper's J(φ)")
     epochs: int = Field(50, ge=1)
     batch_size: int = Field(512, ge=1)
     lr: float = Field(0.01, gt=0, description="Adam learning rate")
@@ -156,7 +159,9 @@ def train_rbfn(samples: Samples, cfg: TrainConfig = TrainConfig(), val: Samples 
 
     represent = core.REPRESENTATIONS[cfg.representation]
     phi = torch.as_tensor(represent(samples.x, samples.ends_pos, samples.ends_quat), dtype=torch.float32)
-    r_dot = torch.as_tensor(samples.r_dot, dtype=torch.float32)
+    scales = (core.dof_scales(core.object_length_estimate(samples.x, samples.ends_pos), spec.angular_mask)
+              if cfg.angular_scale == "length" else 1.0)
+    r_dot = torch.as_tensor(samples.r_dot * scales, dtype=torch.float32)   # ṙ' = diag(s) ṙ: ẋ = J' ṙ' 
     x_dot = torch.as_tensor(samples.x_dot, dtype=torch.float32)
 
     centres, widths = initial_centres_widths(phi.numpy(), cfg, gen)
@@ -184,7 +189,7 @@ def train_rbfn(samples: Samples, cfg: TrainConfig = TrainConfig(), val: Samples 
         model = RBFNModel(task=samples.task, representation=cfg.representation,
                           centres=net.centres.detach().double().numpy(),
                           widths=net.widths.detach().abs().double().numpy(), weights=weights)
-    model.meta = {"l": l, "config": cfg.model_dump(), "data": dict(samples.source),
+    model.meta = {"l": l, "angular_scale": cfg.angular_scale, "config": cfg.model_dump(), "data": dict(samples.source),
                   "train_samples": len(samples), "objects": samples.objects()}
     report = {"train": evaluate(model, samples, cfg.error_floor_m_s),
               "val": evaluate(model, val, cfg.error_floor_m_s) if val is not None and len(val) else None,

@@ -55,6 +55,8 @@ PARAMETERS = [
     ("--error-clip-m", "controller.law.error_clip_m", float, "the stacked error is clipped to this norm, m [0.2]"),
     ("--rcond", "controller.law.pinv_rcond", float, "pseudo-inverse: singular values under rcond × the largest dropped [1e-3]"),
     ("--start-max-s", "controller.start.max_duration_s", float, "longest start phase, s [3]"),
+    ("--online-below-m", "controller.online_below_m", float,
+     "ours: update online only while the task error is under this, m [always]"),
     ("--eta1", "online.eta1", float, "ours: η1 of eq. 14 [1e-3]"),
     ("--eta2", "online.eta2", float, "ours: η2 of eq. 14 [50]"),
     ("--hold-off-s", "online.hold_off_s", float, "ours: no online update in the first seconds of motion, s [2]"),

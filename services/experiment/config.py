@@ -34,15 +34,17 @@ class EvalConfig(BaseModel):
     @classmethod
     def build(cls, task: str, method: str, start_phase: bool | None = None, **fields) -> "EvalConfig":
         """The defaults of `method` on `task`: sim clock, the whole budget, the start phase on planar tasks,
-        online updates for `ours` only. `fields` override (nested dicts are merged into the defaults)."""
+        refused steps avoided, online updates for `ours` only. `fields` override (nested dicts are merged into the defaults)."""
         planar = task_spec(task).l == 2
         controller = {"task": task, "clock": "sim", "stop_when": "budget", "online": method == "ours",
-                      "start": {"enabled": planar if start_phase is None else start_phase}}
+                      "start": {"enabled": planar if start_phase is None else start_phase},
+                      "refusals": {"enabled": True}}
         online = {"enabled": method == "ours"}
         for name, base in (("controller", controller), ("online", online)):
             extra = fields.pop(name, None) or {}
-            if "start" in extra and name == "controller":
-                base["start"] = {**base["start"], **extra.pop("start")}
+            for part in ("start", "refusals"):
+                if part in extra and name == "controller":
+                    base[part] = {**base[part], **extra.pop(part)}
             base.update(extra)
         return cls(task=task, method=method, controller=ControllerConfig(**controller),
                    online=OnlineConfig(**online), **fields)

@@ -1,0 +1,1 @@
+"""The shipped RBFN checkpoints (package data); see README.md here."""
