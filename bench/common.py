@@ -4,20 +4,16 @@ from __future__ import annotations
 
 import contextlib
 import os
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Iterator, Sequence
+
+from services.processes import free_port, stop_process, wait_for_port  # noqa: F401 - benches import them from here
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def spawn(*args: str, **kwargs) -> subprocess.Popen:
@@ -26,14 +22,7 @@ def spawn(*args: str, **kwargs) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env, **kwargs)
 
 
-def stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+stop = stop_process
 
 
 @contextlib.contextmanager
@@ -43,14 +32,7 @@ def router() -> Iterator[str]:
     proc = spawn("-m", "services.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 15
-        while True:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise RuntimeError("the router did not start")
-            time.sleep(0.02)
+        wait_for_port(port, timeout_s=15)
         yield f"tcp/127.0.0.1:{port}"
     finally:
         stop(proc)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -13,24 +12,9 @@ import pytest
 import zenoh
 
 from services.bus import Bus, BusConfig
+from services.processes import free_port, stop_process, wait_for_port  # noqa: F401 - tests import them from here
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for_port(port: int, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.02)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
 def wait_until(predicate, timeout_s: float = 5.0, poll_s: float = 0.005) -> bool:
@@ -47,17 +31,6 @@ def dlo_process(*args: str, env: dict | None = None, **kwargs) -> subprocess.Pop
     """Start `dlo ARGS` as a separate process (spawned, never forked from a process with a session)."""
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
     return subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=ROOT, env=full_env, **kwargs)
-
-
-def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
 
 
 @pytest.fixture

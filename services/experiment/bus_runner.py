@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,6 +29,7 @@ from services.controller.scoring import score_trajectory, target_error, task_err
 from services.estimator.adaptive import OnlineConfig
 from services.experiment.config import EvalConfig
 from services.experiment.runner import bend_sign, last_window
+from services.processes import free_port, stop_process, wait_for_port
 from services.robot_io.goals import GoalsFile, load_goals
 from services.robot_io.twin.catalogue import CATALOGUE, DLOParams, random_dlo
 
@@ -59,28 +59,12 @@ def estimator_options(cfg: EvalConfig) -> list[str]:
     return args + ([] if o.enabled else ["--offline"])
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"the router did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
-
-
 class Stack:
     """The processes of one evaluation and a session on their router."""
 
     def __init__(self, cfg: EvalConfig, gf: GoalsFile, log_dir: Path):
         self.cfg, self.gf, self.log_dir = cfg, gf, log_dir
-        self.port = _free_port()
+        self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.procs: dict[str, subprocess.Popen] = {}
         self.robot_args = ["robot-io", "--backend", "twin", "--task", cfg.task, "--clock", "sim",
@@ -107,14 +91,8 @@ class Stack:
 
     def stop(self, name: str, timeout_s: float = 10.0) -> None:
         proc = self.procs.pop(name, None)
-        if proc is None or proc.poll() is not None:
-            return
-        proc.terminate()
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        if proc is not None:
+            stop_process(proc, timeout_s)
 
     def check_alive(self) -> None:
         for name, proc in self.procs.items():
@@ -123,7 +101,7 @@ class Stack:
 
     def __enter__(self) -> "Stack":
         self.spawn("router", ["router", "--listen", self.endpoint])
-        _wait_port(self.port, START_TIMEOUT_S)
+        wait_for_port(self.port, START_TIMEOUT_S)
         self.spawn("estimator", self.estimator_args)
         self.session = zenoh.open(BusConfig(connect=[self.endpoint]).zenoh_config())
         self.bus = Bus(self.session, BusConfig().rig)
