@@ -5,7 +5,8 @@ The paper's definitions (Results): final task error = error at the end of the 30
 under 5 cm; average task error = mean final error over the successful cases; average task time = mean,
 over the successful cases, of the first time the error fell under 5 cm.
 
-    python -m services.experiment.report results/control-2d-* results/control-3d-*   # one combined table
+    python -m services.experiment.report results/control-*            # one combined Table II
+    python -m services.experiment.report --runs results/ablations/*     # a row per run
 """
 
 from __future__ import annotations
@@ -141,9 +142,24 @@ def write_outputs(out_dir: Path, cases: list[dict], summary: dict) -> None:
     plot_errors(cases, out_dir / "errors.png", title, summary.get("tolerance_m", 0.05))
 
 
+def runs_table(runs: dict[str, dict]) -> str:
+    """One row per run directory (name → summary): for ablations, where the method alone does not tell them apart."""
+    lines = ["| run | task | method | success rate | average task error (cm) | average task time (s) | "
+             "last-second success | finals bulging to the other side |", "|---|---|---|---|---|---|---|---|"]
+    for name, s in runs.items():
+        mirror = "-" if s.get("same_side_cases") is None else str(s["cases"] - s["same_side_cases"])
+        lines.append(f"| {name} | {s['task']} | {s['method']} | {s['successes']}/{s['cases']} | "
+                     f"{_fmt(s['avg_task_error_cm'], 3)} | {_fmt(s['avg_task_time_s'], 2)} | "
+                     f"{s['journal_successes']}/{s['cases']} | {mirror} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str]) -> None:
-    summaries = [json.loads((Path(d) / "summary.json").read_text()) for d in argv if (Path(d) / "summary.json").exists()]
-    sys.stdout.write(markdown_table(summaries))
+    """`DIR...`: the combined Table II; `--runs DIR...`: one row per directory."""
+    per_run = bool(argv) and argv[0] == "--runs"
+    dirs = [Path(d) for d in argv[per_run:] if (Path(d) / "summary.json").exists()]
+    summaries = {d.name: json.loads((d / "summary.json").read_text()) for d in dirs}
+    sys.stdout.write(runs_table(summaries) if per_run else markdown_table(list(summaries.values())))
 
 
 if __name__ == "__main__":
