@@ -3,15 +3,17 @@
 #   sh results/run_all.sh 2d 3d real2d
 # Each `dlo eval` writes cases.jsonl, summary.json, table.md and errors.png into its directory;
 # `.venv/bin/python -m services.experiment.report results/control-*` prints the combined Table II.
-# The goals were never used for tuning: the two settings chosen for ours (--max-step-gain 0.1: an update
-# removes at most 10 % of the approximation error; --online-below-m 0.1: update only within 10 cm of the
-# goal) were chosen on separate goals (--seed 1000).
+# The goals were never used for tuning: the settings beyond the defaults were chosen on separate goals
+# (--seed 1000): for ours --max-step-gain 0.1 (an update removes at most 10 % of the approximation error)
+# and --online-below-m 0.1 (update only within 10 cm of the goal); in 3D, for every method that uses the
+# control law, --damping 0.02 (damped least squares: a near-singular Ĵ no longer asks for large rotations).
 set -e
 for task in "$@"; do
   [ -f results/goals-$task.json ] || .venv/bin/dlo goals make --task $task --dlo test --count 100 --seed 1 --out results/goals-$task.json
   for method in ours ours-offline wls replay; do
     extra=""
     [ $method = ours ] && extra="--max-step-gain 0.1 --online-below-m 0.1"
+    [ $task = 3d ] && [ $method != replay ] && extra="$extra --damping 0.02"
     .venv/bin/dlo eval --task $task --method $method --goals results/goals-$task.json --workers 2 --quiet $extra \
       --out results/control-$task-$method
   done

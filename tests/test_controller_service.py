@@ -84,6 +84,8 @@ class LinearPlant:
         return JacobianReply(targets=req.targets, jacobian=self.J[rows].tolist(), model_version="linear-plant")
 
     def start(self):
+        # sim clock publishes a state only in answer to a command: the first must reach the controller
+        assert self.state_pub.wait_matched(10) and self.features_pub.wait_matched(10), "controller never subscribed"
         with self.lock:
             self.publish([0.0] * 6, None)
         if self.thread:
