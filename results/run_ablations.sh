@@ -3,7 +3,9 @@
 # paper-settings: the paper's update law as shipped (η2 = 50, step cap 1, updates at any error);
 # online-always:  the step cap of ours (0.1) but updates at any error;
 # no-start-*:     no start phase (eq. 13 from the straight start, as the paper);
-# 3d-*:           online-always as above; no-damping: the plain pseudo-inverse in 3D.
+# 3d-ours-online-near-goal: updates only within 10 cm of the goal, as in the planar tasks;
+# 3d-ours-no-damping:       the plain pseudo-inverse (no --damping);
+# 3d-ours-eta2-50:          the paper's simulation gain η2 = 50 instead of 200.
 set -e
 g="--task 2d --goals results/goals-2d.json --workers 2 --quiet"
 .venv/bin/dlo eval $g --method ours --out results/ablations/2d-ours-paper-settings
@@ -11,6 +13,7 @@ g="--task 2d --goals results/goals-2d.json --workers 2 --quiet"
 .venv/bin/dlo eval $g --method ours --max-step-gain 0.1 --online-below-m 0.1 --no-start-phase --out results/ablations/2d-ours-no-start
 .venv/bin/dlo eval $g --method ours-offline --no-start-phase --out results/ablations/2d-ours-offline-no-start
 .venv/bin/dlo eval $g --method wls --no-start-phase --out results/ablations/2d-wls-no-start
-g3="--task 3d --goals results/goals-3d.json --workers 2 --quiet"
-.venv/bin/dlo eval $g3 --method ours --max-step-gain 0.1 --damping 0.02 --out results/ablations/3d-ours-online-always
-.venv/bin/dlo eval $g3 --method ours --max-step-gain 0.1 --online-below-m 0.1 --out results/ablations/3d-ours-no-damping
+g3="--task 3d --goals results/goals-3d.json --workers 2 --quiet --method ours --max-step-gain 0.1"
+.venv/bin/dlo eval $g3 --eta2 200 --damping 0.02 --online-below-m 0.1 --out results/ablations/3d-ours-online-near-goal
+.venv/bin/dlo eval $g3 --eta2 200 --out results/ablations/3d-ours-no-damping
+.venv/bin/dlo eval $g3 --damping 0.02 --out results/ablations/3d-ours-eta2-50

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "down": "services.launcher.cli:down",
     "demo": "services.launcher.cli:demo",
     "eval": "services.experiment.cli:eval_command",
+    "report": "services.experiment.cli:report_command",
     "vision": "services.vision.cli:vision",
     "calibrate": "services.vision.cli:calibrate",
 }

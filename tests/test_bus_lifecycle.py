@@ -9,8 +9,10 @@ import threading
 import time
 
 import pytest
+import zenoh
 
 from conftest import dlo_process, free_port, stop_process, wait_for_port
+from schemas.keys import alive_key
 from services.bus import BusConfig, run_service
 
 
@@ -82,8 +84,16 @@ def test_the_router_exits_cleanly_on_sigterm_within_2_s():
 def test_a_service_with_subscribers_exits_cleanly_on_sigterm_within_2_s(router, bus, tmp_path):
     proc = dlo_process("record", "--out", str(tmp_path), "--connect", router, stdout=subprocess.PIPE,
                        stderr=subprocess.STDOUT, text=True)
-    if not bus.wait_alive("recorder", 15.0):
-        stop_process(proc)
-        pytest.fail("recorder did not come up")
-    assert sigterm_exit_s(proc) < 2.0
-    assert not bus.wait_alive("recorder", 0.3), "the liveliness token outlived the process"
+    # Watch the token from before the stop: a fresh look right after the exit could still be answered from
+    # state that has not yet processed the recorder's undeclaration (another process, another thread).
+    seen, gone = threading.Event(), threading.Event()
+    watch = bus.session.liveliness().declare_subscriber(
+        alive_key("recorder", bus.rig), lambda s: (seen if s.kind == zenoh.SampleKind.PUT else gone).set(), history=True)
+    try:
+        if not seen.wait(15.0):
+            stop_process(proc)
+            pytest.fail("recorder did not come up")
+        assert sigterm_exit_s(proc) < 2.0
+        assert gone.wait(5.0), "the liveliness token outlived the process"
+    finally:
+        watch.undeclare()

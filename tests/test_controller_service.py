@@ -248,6 +248,7 @@ def test_wall_clock_stale_features_and_dead_estimator_stop_the_motion(bus_config
         assert 0.08 < float(np.median(periods)) < 0.12  # ticks follow the 10 Hz samples
 
         pub = bus.publisher(keys.GOAL_CANCEL)
+        assert pub.wait_matched(5)
         pub.put(GoalCancel(goal_id=""))
         cancelled = boxes["outcome"].wait(lambda o: o.goal_id == "far", 3)
     assert cancelled is not None and not cancelled.success and "cancelled" in cancelled.reason

@@ -13,7 +13,7 @@ import sys
 
 import zenoh
 
-from conftest import ROOT, free_port
+from conftest import ROOT, free_port, wait_until
 from schemas import keys
 from schemas.messages import EndEffectorState, VelocityCommand
 from services.bus import Bus, BusConfig
@@ -56,6 +56,12 @@ def test_a_goal_from_goals_make_succeeds_and_the_run_is_recorded(tmp_path):
             bad = dlo("goal", "send", "--positions", "[[5.0, 5.0]]", "--targets", "[0]", "--goal-id", "bad",
                       endpoint=endpoint)
             assert bad.returncode == 2 and "outside the workspace" in bad.stderr, bad.stdout + bad.stderr
+            # Put once from this peer session, it must reach the recorder, which this session may not have
+            # discovered yet (the controller's subscriber would match the goal key alone): only the
+            # recorder's dlo/** matches this probe key.
+            probe = session.declare_publisher("dlo/sim/test/recorder-probe")
+            assert wait_until(lambda: probe.matching_status.matching, 10), "the recorder's subscriber is not known"
+            probe.undeclare()
             session.put(bus.key(keys.GOAL), b"not json at all")  # recorded as invalid, refused
             cancel = dlo("goal", "cancel", endpoint=endpoint)  # nothing runs: ignored
             assert cancel.returncode == 0, cancel.stderr

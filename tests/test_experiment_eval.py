@@ -4,12 +4,13 @@ through the real services, and a controller service that runs the same start pha
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from services.experiment.cli import eval_command
+from services.experiment.cli import eval_command, report_command
 from services.robot_io.goals import load_goals, make_goals
 from services.robot_io.twin.catalogue import resolve_one
 
@@ -65,6 +66,18 @@ def test_wls_and_replay_run_without_a_model(goals_file, tmp_path):
     start = load_goals(goals_file).start
     before = np.linalg.norm(np.subtract(start.ends_pos, goal.ends_pos))
     assert np.linalg.norm(np.subtract(replay["final_ends_pos"], goal.ends_pos)) < 0.5 * before  # heading there
+
+    table = CliRunner().invoke(report_command, [str(tmp_path / "wls"), str(tmp_path / "replay")])
+    assert table.exit_code == 0, table.output
+    rows = {line.split(" | ")[0]: line for line in table.output.splitlines()}
+    assert set(rows) >= {"| WLS (twin)", "| Replay (end poses) (twin)", "| Ours (paper, Obi)"}
+    assert f"| {sum(c['success'] for c in (wls,))}/1 |" in rows["| WLS (twin)"]
+    per_run = CliRunner().invoke(report_command, ["--runs", str(tmp_path / "wls"), str(tmp_path / "replay")])
+    assert "| wls | 2d | wls |" in per_run.output and "| replay | 2d | replay |" in per_run.output
+    shutil.copytree(tmp_path / "wls", tmp_path / "wls-again")
+    twice = CliRunner().invoke(report_command, [str(tmp_path / "wls"), str(tmp_path / "wls-again")])
+    assert twice.exit_code == 2 and "--runs" in twice.output             # two rows of one method: refused
+    assert "no summary.json" in CliRunner().invoke(report_command, [str(tmp_path)]).output
 
 
 def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):

@@ -55,6 +55,7 @@ def test_sim_clock_one_command_one_state_stepped_by_a_tenth_of_a_second(router, 
         first = rec.states[-1]
         assert first.step == 0 and first.sim_time_s == 0.0 and first.command_seq is None
         pub = bus.publisher(keys.ROBOT_COMMAND)
+        assert pub.wait_matched(10), "robot_io never subscribed to commands"  # each command is put once
         for k in range(1, 6):
             pub.put(VelocityCommand(task="2d", seq=100 + k, r_dot=[0.02, 0.0, 0.1, -0.02, 0.0, 0.0]))
             assert wait_until(lambda: rec.with_command(100 + k), timeout_s=5)
@@ -86,6 +87,8 @@ def test_commands_for_another_task_or_garbage_are_refused(router, bus):
     rec = Recorder(bus)
     with robot_io(router, "--clock", "sim"):
         assert wait_until(lambda: rec.states, timeout_s=20)
+        # its states reach us, but its command subscriber may not be known here yet: each command is put once
+        assert bus.publisher(keys.ROBOT_COMMAND).wait_matched(10), "robot_io never subscribed to commands"
         bus.put(keys.ROBOT_COMMAND, VelocityCommand(task="3d", seq=7, r_dot=[0.01] * 12))
         assert wait_until(lambda: any(h.state == "degraded" and "task 3d" in h.detail for h in rec.health), timeout_s=5)
         bus.session.put(keys.ROBOT_COMMAND.on(bus.rig), b'{"kind": "dlo.VelocityCommand/v1", "r_dot": [NaN]}')
@@ -100,6 +103,7 @@ def test_wall_clock_runs_at_10_hz_and_holds_still_without_fresh_commands(router,
     rec = Recorder(bus)
     with robot_io(router, "--clock", "wall"):
         assert wait_until(lambda: len(rec.states) >= 5, timeout_s=20)
+        assert bus.publisher(keys.ROBOT_COMMAND).wait_matched(10), "robot_io never subscribed to commands"
         bus.put(keys.ROBOT_COMMAND, VelocityCommand(task="2d", seq=1, r_dot=[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]))
         assert wait_until(lambda: rec.with_command(1), timeout_s=3)
         n0 = len(rec.states)

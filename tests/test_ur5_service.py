@@ -24,6 +24,7 @@ SPEEDL = re.compile(r"dry-run arm0 speedL\(xd=\[([^\]]*)\], acceleration=([\d.]+
 def drive(bus, r_dot, count: int, task: str = "real2d", period_s: float = 0.1) -> None:
     """Stream commands like the controller does: one every control period."""
     pub = bus.publisher(ROBOT_COMMAND)
+    assert pub.wait_matched(10), "robot_io never subscribed to commands"  # else the first commands are lost
     for seq in range(count):
         pub.put(VelocityCommand(task=task, seq=seq, r_dot=list(r_dot)))
         time.sleep(period_s)

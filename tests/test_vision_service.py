@@ -131,6 +131,7 @@ def test_vision_in_the_loop_with_robot_io_publishing_the_camera(router, bus):
         # both idle-republish (robot_io its state and last frame every 0.5 s) until vision has answered step 0
         assert vision_box.wait_for(lambda f: f.step == 0 and f.valid, 30.0) is not None
         commands = bus.publisher(keys.ROBOT_COMMAND)
+        assert commands.wait_matched(10), "robot_io never subscribed to commands"  # each command is put once
         for seq in range(1, 4):
             commands.put(VelocityCommand(task="2d", seq=seq, r_dot=[0.03, 0.0, 0.3, -0.02, 0.01, -0.2]))
             seen = vision_box.wait_for(lambda f, k=seq: f.step == k, 10.0)

@@ -115,7 +115,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out results/control-2d-ours
       dlo eval --task 2d --method wls --goals results/goals-2d.json --out /tmp/wls --cases 10 --wls-window 30
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
-      python -m services.experiment.report results/control-*      # one table of every run
+      dlo report results/control-*      # one table of every run
     """
     from tqdm import tqdm
 
@@ -170,3 +170,37 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus
     click.echo(f"{out_dir}: {summary['successes']}/{summary['cases']} succeeded, average task error "
                f"{'-' if err is None else format(err, '.3f')} cm, average task time "
                f"{'-' if t is None else format(t, '.2f')} s, {wall:.0f} s wall")
+
+
+@click.command("report")
+@click.argument("run_dirs", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--runs", "per_run", is_flag=True,
+              help="One row per directory (task, method, success, errors, last-second success, mirror-side "
+                   "finals) instead of the combined table: for ablations, where the method alone does not tell "
+                   "runs apart.")
+def report_command(run_dirs, per_run):
+    """Print the Markdown table of finished `dlo eval` runs (each RUN_DIR holds its summary.json): by default
+    the paper's Table II, a row per method and a column group per task, with the paper's own rows below.
+
+    \b
+    Examples:
+      dlo report results/control-*                  # the README's table
+      dlo report --runs results/ablations/*         # a row per ablation
+    """
+    from services.experiment.report import markdown_table, runs_table
+
+    missing = [str(d) for d in run_dirs if not (d / "summary.json").exists()]
+    if missing:
+        raise click.BadParameter(f"no summary.json in {', '.join(missing)} (not a finished `dlo eval` run)",
+                                 param_hint="RUN_DIRS")
+    summaries = {str(d): json.loads((d / "summary.json").read_text()) for d in run_dirs}
+    if per_run:
+        click.echo(runs_table({Path(d).name: s for d, s in summaries.items()}), nl=False)
+        return
+    seen: dict[tuple[str, str], str] = {}
+    for d, s in summaries.items():
+        other = seen.setdefault((s["task"], s["method"]), d)
+        if other != d:
+            raise click.BadParameter(f"{other} and {d} are both {s['task']} {s['method']}: one row each needs "
+                                     f"--runs", param_hint="RUN_DIRS")
+    click.echo(markdown_table(list(summaries.values())), nl=False)

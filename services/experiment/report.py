@@ -5,14 +5,13 @@ The paper's definitions (Results): final task error = error at the end of the 30
 under 5 cm; average task error = mean final error over the successful cases; average task time = mean,
 over the successful cases, of the first time the error fell under 5 cm.
 
-    python -m services.experiment.report results/control-*            # one combined Table II
-    python -m services.experiment.report --runs results/ablations/*     # a row per run
+    dlo report results/control-*               # one combined Table II
+    dlo report --runs results/ablations/*      # a row per run
 """
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -152,15 +151,3 @@ def runs_table(runs: dict[str, dict]) -> str:
                      f"{_fmt(s['avg_task_error_cm'], 3)} | {_fmt(s['avg_task_time_s'], 2)} | "
                      f"{s['journal_successes']}/{s['cases']} | {mirror} |")
     return "\n".join(lines) + "\n"
-
-
-def main(argv: list[str]) -> None:
-    """`DIR...`: the combined Table II; `--runs DIR...`: one row per directory."""
-    per_run = bool(argv) and argv[0] == "--runs"
-    dirs = [Path(d) for d in argv[per_run:] if (Path(d) / "summary.json").exists()]
-    summaries = {d.name: json.loads((d / "summary.json").read_text()) for d in dirs}
-    sys.stdout.write(runs_table(summaries) if per_run else markdown_table(list(summaries.values())))
-
-
-if __name__ == "__main__":
-    main(sys.argv[1:])
