@@ -8,6 +8,10 @@ through the bus against a raw Zenoh query of the same size measured in the same 
   bus:       JacobianRequest with a transition to `dlo estimator` (a subprocess), JacobianReply back,
              peer to peer through a router; raw: the same bytes to a bare Zenoh queryable that answers a
              ready-made reply of the estimator's reply size.                      target p99 <= 1 ms
+  idle gaps: the service's own request handling (decode, update, Ĵ, reply) in process, back to back and
+             after 1 ms and 10 ms of idling before each request: what a query costs on a machine that
+             sleeps between the controller's 10 Hz ticks (cold caches, CPU wake-up), which the back-to-back
+             figures above do not show.
 
 Timings on a shared 2-core machine are noisy: run it twice before believing a miss.
 
@@ -92,6 +96,30 @@ def bench_in_process(model: RBFNModel, trials: int) -> tuple[list[float], int]:
         est.jacobian(runs.x[i], runs.ends_pos[i], runs.ends_quat[i], targets)
         times.append((time.perf_counter_ns() - t0) / 1e3)
     return times[200:], est.update_count
+
+
+def bench_idle_gaps(model_path: Path, trials: int, gaps_s=(0.0, 0.001, 0.01)) -> dict[float, list[float]]:
+    """The service's handling of one request (JacobianServer, decode to reply bytes) after each idle gap."""
+    import torch
+
+    from services.bus.typed import decode
+    from services.estimator.adaptive import load_adaptive, OnlineConfig
+    from services.estimator.service import JacobianServer
+
+    torch.set_num_threads(1)
+    server = JacobianServer(load_adaptive("3d", model_path, OnlineConfig(hold_off_s=0.0)))
+    payloads = requests(trials + 50)
+    out = {}
+    for gap in gaps_s:
+        times = []
+        for p in payloads:
+            if gap:
+                time.sleep(gap)
+            t0 = time.perf_counter_ns()
+            server.handle(decode(JacobianRequest, p)).to_json_bytes()
+            times.append((time.perf_counter_ns() - t0) / 1e3)
+        out[gap] = times[50:]
+    return out
 
 
 def raw_server(endpoint: str, reply_size: int) -> None:
@@ -209,6 +237,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = save_checkpoint(model, Path(tmp) / "rbfn-3d.pt")
         bus = bench_bus(path, args.trials, Path(tmp))
+        gaps = bench_idle_gaps(path, min(args.trials, 500))
     met.append(percentile(bus["estimator"], 99) <= 1000)
     print(f"through the bus ({bus['request_bytes']} B request, {bus['reply_bytes']} B reply, "
           f"{bus['updates']} online updates in the service):")
@@ -216,6 +245,9 @@ def main() -> int:
     print(line("raw zenoh query, same sizes", bus["raw"]))
     print(f"  estimator / raw: p50 {percentile(bus['estimator'], 50) / percentile(bus['raw'], 50):.2f}x, "
           f"p99 {percentile(bus['estimator'], 99) / percentile(bus['raw'], 99):.2f}x")
+    print("the service's request handling in process (decode, update, Ĵ, encode), after idling before each:")
+    for gap, times in gaps.items():
+        print(line(f"after {gap * 1e3:g} ms idle", times))
     return 0 if all(met) or not args.strict else 1
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import click
 
+from schemas.keys import DEFAULT_RIG
 from services.bus import BusConfig
 from services.launcher.compose import DEFAULT_COMPOSE
 from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, start_detached,
@@ -141,7 +142,8 @@ def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, vision, compo
     2. `dlo up` starts router, recorder, robot_io (twin), estimator and controller (with --vision: also
        vision, and the controller follows the markers it sees in the twin's camera frames);
     3. `dlo goal send` puts the goal on the bus, `dlo goal wait` waits for its outcome;
-    4. prints the final task error, the task time and the MCAP file of the run, then `dlo down`.
+    4. prints the final task error, the task time, the MCAP file of the run and a plot of it, then
+       `dlo down`.
 
     \b
     Examples:
@@ -198,6 +200,13 @@ def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, vision, compo
         kinds = Counter(m.message.get("kind", "?") for m in read_messages(files[-1]))
         click.echo(f"recording: {files[-1]} ({sum(kinds.values())} messages: "
                    + ", ".join(f"{k.split('.', 1)[-1]} {n}" for k, n in sorted(kinds.items())) + ")")
+        from services.recorder.plot import RecordingError, plot_recording
+
+        try:
+            png = plot_recording([files[-1]], os.environ.get("DLO_RIG", DEFAULT_RIG)).png
+            click.echo(f"plot: {png} (task error, goal and velocity commands: `dlo record plot`)")
+        except RecordingError as e:
+            click.echo(f"no plot: {e}", err=True)
     else:
         click.echo("no recording was written", err=True)
         code = code or 1

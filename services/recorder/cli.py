@@ -1,4 +1,4 @@
-"""`dlo record`: record the bus into MCAP files; `dlo record recover|info|examples`."""
+"""`dlo record`: record the bus into MCAP files; `dlo record recover|info|plot|examples`."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from schemas.keys import DEFAULT_RIG
 from services.options import bus_options
 from services.recorder.config import RecorderConfig
 
@@ -41,6 +42,7 @@ def record(ctx, out_dir, keys, prefix, flush_interval_s, max_file_mb, max_file_s
       dlo record --out runs/rec --max-file-s 600 a new file every 10 minutes
       dlo record recover runs/rec/dlo-20250101-120000-000.mcap.part   after a crash
       dlo record info runs/rec                   messages per channel
+      dlo record plot runs/rec                   task error, goals and commands in a PNG
     """
     if ctx.invoked_subcommand is not None:
         return
@@ -93,12 +95,64 @@ def info_command(path: Path):
     \b
     Example:  dlo record info runs/rec
     """
-    from services.recorder.reader import message_counts, recording_files
+    from services.recorder.reader import is_mcap, message_counts, recording_files
 
+    not_mcap = [str(f) for f in recording_files(path) if not is_mcap(f)]
+    if not_mcap:
+        raise click.ClickException(f"not an MCAP file: {', '.join(not_mcap)}")
     counts = message_counts(path)
     for topic, n in sorted(counts.items()):
         click.echo(f"{topic}  {n}")
     click.echo(f"{sum(counts.values())} messages in {len(recording_files(path))} file(s)")
+
+
+@record.command("plot")
+@click.argument("paths", metavar="PATH...", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("--out", "png", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="PNG to write (default: next to the first file, NAME.png).")
+@click.option("--rig", envvar="DLO_RIG", default=DEFAULT_RIG, show_default=True,
+              help="Rig whose keys (dlo/RIG/...) are plotted (env DLO_RIG).")
+def plot_command(paths: tuple[Path, ...], png: Path | None, rig: str):
+    """Plot a recorded run into one PNG and print how each goal went.
+
+    PATH is a .mcap file, a directory (all its *.mcap, in time order) or a .mcap.part left by a crashed
+    recorder (read up to its last flushed chunk); several PATHs are plotted as one run. The x axis is the
+    time in s since the first message read.
+
+    \b
+    Panels, top to bottom:
+      1. task error ‖Δx‖ (cm, log scale) from dlo/RIG/controller/status; a vertical line where each goal
+         arrived, labelled with its id and the controller's answer (accepted, or rejected and why); the
+         outcome at its final error (o success, X failure); each goal's tolerance dashed
+      2. the velocity commands sent on dlo/RIG/robot/command, linear axes (m/s), e.g. end0.vx
+      3. the same commands, angular axes (rad/s), e.g. end0.wz
+
+    Then one line per goal: id; accepted or rejected (why); success, failure (why) or none yet; final error
+    (cm); task time (s): the time until the error first fell under the tolerance. Invalid records are
+    skipped and counted. A recording without ControllerStatus is still plotted (with a note); the exit
+    status is 1, with the reason, only when no PNG can be made (not MCAP, nothing of RIG in it).
+
+    \b
+    Examples:
+      dlo record plot runs/demo/recordings/
+      dlo record plot runs/rec/dlo-20250101-120000-000.mcap --out run.png
+      dlo record plot runs/rec/dlo-20250101-120000-001.mcap.part --rig lab
+    """
+    from services.recorder.plot import RecordingError, plot_recording
+    from services.recorder.run_summary import counts_line, goal_line
+
+    try:
+        plotted = plot_recording(list(paths), rig, png)
+    except RecordingError as e:
+        raise click.ClickException(str(e)) from None
+    for note in plotted.notes:
+        click.echo(f"note: {note}", err=True)
+    for goal in plotted.run.goals:
+        click.echo(goal_line(goal))
+    if not plotted.run.goals:
+        click.echo("no goal was recorded")
+    click.echo(counts_line(plotted.run))
+    click.echo(f"plot: {plotted.png}")
 
 
 @record.command("examples")

@@ -5,7 +5,8 @@
     message_counts("runs/rec/dlo-...-000.mcap")  # Counter {topic: messages}
 
 Files are read as a stream, so a file without its summary (killed recorder) reads up to the last complete
-chunk. Invalid payloads are on topics `invalid/<key>` (see services.recorder.records).
+chunk; pass `problems={}` to learn, per file, why reading stopped before its end. Invalid payloads are on
+topics `invalid/<key>` (see services.recorder.records).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import IO, Iterator, NamedTuple
 
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC
 
 
 class Recorded(NamedTuple):
@@ -45,12 +47,20 @@ def recording_files(path: str | Path) -> list[Path]:
     return sorted(path.glob("*.mcap")) if path.is_dir() else [path]
 
 
-def iter_file(path: Path) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """(schema, channel, message) of every message of one file, in the order written."""
+def is_mcap(path: Path) -> bool:
+    """True when the file starts with the MCAP magic bytes (finished, or a .mcap.part with its header flushed)."""
+    with open(path, "rb") as f:
+        return f.read(len(MCAP0_MAGIC)) == MCAP0_MAGIC
+
+
+def iter_file(path: Path, problems: dict[Path, str] | None = None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """(schema, channel, message) of every message of one file, in the order written. If reading stops at a
+    cut-off or corrupt record (a .mcap.part always ends so), `problems[path]` says why."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
-        for record in TolerantRecords(f):
+        records = TolerantRecords(f)
+        for record in records:
             if isinstance(record, Message):
                 channel = channels[record.channel_id]
                 yield schemas.get(channel.schema_id), channel, record
@@ -58,12 +68,16 @@ def iter_file(path: Path) -> Iterator[tuple[Schema | None, Channel, Message]]:
                 channels[record.id] = record
             elif isinstance(record, Schema):
                 schemas[record.id] = record
+    if records.error is not None and problems is not None:
+        problems[path] = records.error
 
 
-def read_messages(path: str | Path, topics: set[str] | None = None) -> Iterator[Recorded]:
-    """Every message of a recording (file or directory), decoded from JSON, in the order written."""
+def read_messages(path: str | Path, topics: set[str] | None = None,
+                  problems: dict[Path, str] | None = None) -> Iterator[Recorded]:
+    """Every message of a recording (file or directory), decoded from JSON, in the order written; see
+    iter_file for `problems`."""
     for file in recording_files(path):
-        for _, channel, message in iter_file(file):
+        for _, channel, message in iter_file(file, problems):
             if topics is None or channel.topic in topics:
                 yield Recorded(channel.topic, message.log_time, json.loads(message.data))
 
