@@ -10,7 +10,8 @@
 # such branches, updates throughout with --eta2 200 (the paper's real-rig value; on the tuning goals
 # 93/100, 0.228 cm against 93/100, 0.256 cm with η2 = 50 and 92/100, 0.257 cm offline; in 2D η2 = 200
 # lost a case), and for every method that uses the control law --damping 0.02 (damped least squares: a
-# near-singular Ĵ no longer asks for large gripper rotations).
+# near-singular Ĵ no longer asks for large gripper rotations). These are now also the defaults of `dlo eval`,
+# `dlo controller` and `dlo estimator` (services/tuned.py); the flags keep the commands explicit.
 set -e
 for task in "$@"; do
   [ -f results/goals-$task.json ] || .venv/bin/dlo goals make --task $task --dlo test --count 100 --seed 1 --out results/goals-$task.json

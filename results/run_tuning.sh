@@ -3,15 +3,17 @@
 # (seed 1000 instead of 1). Each run's summary.json (its "command" field is the exact command) is kept as
 # results/tuning/<run>/summary.json; the full runs went to /tmp/tune. `.venv/bin/dlo report --runs
 # results/tuning/*` tabulates them. Run from the repository root.
+# Flags implied by the defaults of the time (--eta2 50, --max-step-gain 1) are spelled out: the defaults are
+# now the reported settings (services/tuned.py).
 set -e
 t=/tmp/tune
 .venv/bin/dlo goals make --task 2d --dlo test --count 100 --seed 1000 --out $t/goals-2d.json
 .venv/bin/dlo goals make --task 3d --dlo test --count 100 --seed 1000 --out $t/goals-3d.json
 g="--task 3d --goals $t/goals-3d.json --workers 2 --quiet --damping 0.02"
 .venv/bin/dlo eval $g --method ours-offline --out $t/3d-offline
-.venv/bin/dlo eval $g --method ours --max-step-gain 0.1 --online-below-m 0.1 --out $t/3d-ours-below
-.venv/bin/dlo eval $g --method ours --max-step-gain 0.1 --out $t/3d-ours-always
-.venv/bin/dlo eval $g --method ours --out $t/3d-ours-paper
+.venv/bin/dlo eval $g --method ours --eta2 50 --max-step-gain 0.1 --online-below-m 0.1 --out $t/3d-ours-below
+.venv/bin/dlo eval $g --method ours --eta2 50 --max-step-gain 0.1 --out $t/3d-ours-always
+.venv/bin/dlo eval $g --method ours --eta2 50 --max-step-gain 1 --out $t/3d-ours-paper
 .venv/bin/dlo eval $g --method ours --eta2 500 --max-step-gain 0.3 --out $t/3d-ours-eta500
 .venv/bin/dlo eval $g --method ours --eta2 200 --max-step-gain 0.1 --out $t/3d-ours-eta200
 g="--task 2d --goals $t/goals-2d.json --workers 2 --quiet --method ours --max-step-gain 0.1 --online-below-m 0.1"

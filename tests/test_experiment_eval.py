@@ -81,11 +81,15 @@ def test_wls_and_replay_run_without_a_model(goals_file, tmp_path):
 
 
 def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):
-    args = ["--task", "2d", "--method", "ours", "--goals", str(goals_file), "--cases", "1", "--budget-s", "3"]
+    # updates at any error (in 3 s the error stays over the 10 cm the planar default waits for), and a step
+    # cap other than the default: both must reach the services
+    args = ["--task", "2d", "--method", "ours", "--goals", str(goals_file), "--cases", "1", "--budget-s", "3",
+            "--online-below-m", "inf", "--max-step-gain", "0.5"]
     run_eval(*args, "--out", str(tmp_path / "local"), "--workers", "1")
     run_eval(*args, "--out", str(tmp_path / "bus"), "--via-bus")
     (local,), (bus,) = read_cases(tmp_path / "local"), read_cases(tmp_path / "bus")
     assert bus["via_bus"] and bus["success"] == local["success"]
     assert bus["final_error_m"] == pytest.approx(local["final_error_m"], abs=1e-6)
     assert bus["updates"] == local["updates"] > 0              # the online update acted the same number of times
+    assert json.loads((tmp_path / "bus" / "summary.json").read_text())["parameters"]["online"]["max_step_gain"] == 0.5
     assert np.allclose(bus["errors_m"], local["errors_m"], atol=1e-6)

@@ -19,6 +19,7 @@ from services.bus.lifecycle import run_service, setup_logging
 from services.controller.config import ControlLaw, ControllerConfig
 from services.controller.validation import goal_id_of
 from services.options import bus_options
+from services.tuned import controller_settings, merged
 
 EXIT_ACCEPTED, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
 
@@ -41,7 +42,8 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 @click.option("--max-angular-rad-s", type=float, default=ControlLaw().max_angular_rad_s, show_default=True)
 @click.option("--offline", is_flag=True, help="Do not ask the estimator for the online update (ours-offline).")
 @click.option("--start-phase/--no-start-phase", default=None,
-              help="Planar tasks: bend toward the goal's branch before eq. 13 (default: as --config, else off).")
+              help="Planar tasks: bend toward the goal's branch before eq. 13 (default: as --config, else on for "
+                   "planar tasks).")
 @click.option("--stop-when", type=click.Choice(["settled", "budget"]), default="settled", show_default=True,
               help="settled: end a goal once its error settled under the tolerance; budget: run the whole budget.")
 @click.option("--dlo-length-m", type=float, default=None,
@@ -51,7 +53,8 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 @click.option("--workspace", default=None, metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
               help="Workspace box goals must lie in, m.")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="JSON file with ControllerConfig fields; the flags above win.")
+              help="JSON file with ControllerConfig fields, over the task's reported settings (services/tuned.py); "
+                   "the flags above win.")
 @bus_options
 def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, stop_when,
                dlo_length_m, dlo_name, dlo_seed, workspace, config_path, bus_config: BusConfig):
@@ -60,6 +63,9 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
     Each tick it reads the newest state and features, asks the estimator for Ĵ (one query, with the last
     transition so the estimator can learn online), and publishes ṙ = −α Ĵ⁺ Δx, bounded per axis.
     Stale input or a silent estimator: zero velocity, and the reason in dlo/<rig>/controller/status.
+    Defaults are the settings of the reported results (results/README.md, services/tuned.py): the start
+    phase on planar tasks, refused steps avoided, online updates near the goal only on planar tasks, and
+    damped least squares in 3D.
 
     \b
     Examples:
@@ -69,12 +75,12 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
       dlo controller --task 2d --dlo-length-m 0.55 --workspace -1,-1,0,1,1,1
     """
     setup_logging()
-    base = json.loads(config_path.read_text()) if config_path else {}
-    law = {**base.get("law", {}), "alpha": alpha, "max_linear_m_s": max_linear_m_s, "max_angular_rad_s": max_angular_rad_s}
+    base = merged(controller_settings(task), json.loads(config_path.read_text()) if config_path else {})
+    law = {**base["law"], "alpha": alpha, "max_linear_m_s": max_linear_m_s, "max_angular_rad_s": max_angular_rad_s}
     cfg = {**base, "task": task, "clock": clock, "features_source": features_source, "law": law,
            "online": not offline, "stop_when": stop_when}
     if start_phase is not None:
-        cfg["start"] = {**base.get("start", {}), "enabled": start_phase}
+        cfg["start"] = {**base["start"], "enabled": start_phase}
     if dlo_length_m is None and (dlo_name is not None or dlo_seed is not None):
         from services.robot_io.twin.catalogue import resolve_one
 

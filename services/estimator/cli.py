@@ -180,12 +180,13 @@ def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, 
 @click.option("--keep-on-new-goal", is_flag=True, help="Do not reset to the offline weights when a new goal starts.")
 @click.option("--offline", is_flag=True, help="Never update online (the paper's 'w/o online' ablation).")
 @click.option("--eta1", type=float, default=1e-3, show_default=True, help="η1: gain of the task-error term of eq. 14.")
-@click.option("--eta2", type=float, default=50.0, show_default=True, help="η2: gain of the approximation-error term.")
+@click.option("--eta2", type=float, default=None,
+              help="η2: gain of the approximation-error term [the task's reported setting: planar 50, 3d 200].")
 @click.option("--hold-off-s", type=float, default=2.0, show_default=True,
               help="No update during the first seconds of motion after a reset, s.")
-@click.option("--max-step-gain", type=float, default=1.0, show_default=True,
+@click.option("--max-step-gain", type=float, default=None,
               help="Shorten an update that would remove more than this share of the approximation error at a "
-                   "fixed state (inf: the paper's plain law; > 2 diverges).")
+                   "fixed state (inf: the paper's plain law; > 2 diverges) [the reported setting: 0.1].")
 @click.option("--save-period-s", type=float, default=10.0, show_default=True)
 @bus_options
 def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline, eta1, eta2, hold_off_s,
@@ -204,12 +205,15 @@ def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline
     from services.bus.lifecycle import setup_logging
     from services.estimator.adaptive import OnlineConfig
     from services.estimator.service import EstimatorConfig, serve
+    from services.tuned import merged, online_settings
 
     setup_logging()
     cfg = EstimatorConfig(task=task, model_path=model_path, state_file=state_file, resume=not no_resume,
                           reset_on_new_goal=not keep_on_new_goal, save_period_s=save_period_s,
-                          online=OnlineConfig(enabled=not offline, eta1=eta1, eta2=eta2, hold_off_s=hold_off_s,
-                                              max_step_gain=max_step_gain))
+                          online=OnlineConfig(**merged(online_settings(task), {
+                              "enabled": not offline, "eta1": eta1, "hold_off_s": hold_off_s,
+                              **({} if eta2 is None else {"eta2": eta2}),
+                              **({} if max_step_gain is None else {"max_step_gain": max_step_gain})})))
     try:
         serve(cfg, bus_config)
     except (FileNotFoundError, ValueError) as e:

@@ -51,11 +51,12 @@ def object_options(obj: DLOParams) -> list[str]:
 def estimator_options(cfg: EvalConfig) -> list[str]:
     """`dlo estimator` flags for cfg.online; ValueError for settings that the command cannot take."""
     o, d = cfg.online, OnlineConfig()
-    fixed = {k for k in OnlineConfig.model_fields if k not in ("enabled", "eta1", "eta2", "hold_off_s")}
+    flags = {"eta1": "--eta1", "eta2": "--eta2", "hold_off_s": "--hold-off-s", "max_step_gain": "--max-step-gain"}
+    fixed = {k for k in OnlineConfig.model_fields if k not in ("enabled", *flags)}
     differ = sorted(k for k in fixed if getattr(o, k) != getattr(d, k))
     if differ:
         raise ValueError(f"--via-bus: `dlo estimator` has no flag for {', '.join(differ)}")
-    args = ["--eta1", repr(o.eta1), "--eta2", repr(o.eta2), "--hold-off-s", repr(o.hold_off_s)]
+    args = [a for k, flag in flags.items() for a in (flag, repr(getattr(o, k)))]
     return args + ([] if o.enabled else ["--offline"])
 
 

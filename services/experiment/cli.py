@@ -12,6 +12,7 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
+from services.tuned import merged
 
 
 def parse_cases(text: str | None, count: int) -> list[int]:
@@ -40,28 +41,21 @@ def _set(tree: dict, path: str, value) -> None:
     tree[leaf] = value
 
 
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-# (option, EvalConfig path, type, help). Defaults live in the config models; None here means "keep it".
+# (option, EvalConfig path, type, help). Defaults: the config models and services/tuned.py; None here means "keep it".
 PARAMETERS = [
     ("--alpha", "controller.law.alpha", float, "gain α of eq. 13, 1/s [0.3]"),
     ("--max-linear-m-s", "controller.law.max_linear_m_s", float, "bound on every linear axis of ṙ, m/s [0.1]"),
     ("--max-angular-rad-s", "controller.law.max_angular_rad_s", float, "bound on every angular axis of ṙ, rad/s [0.5]"),
     ("--error-clip-m", "controller.law.error_clip_m", float, "the stacked error is clipped to this norm, m [0.2]"),
     ("--rcond", "controller.law.pinv_rcond", float, "pseudo-inverse: singular values under rcond × the largest dropped [1e-3]"),
-    ("--damping", "controller.law.pinv_damping", float, "damped least squares λ in the pseudo-inverse [0: plain]"),
+    ("--damping", "controller.law.pinv_damping", float, "damped least squares λ in the pseudo-inverse (0: plain) [planar 0, 3d 0.02]"),
     ("--start-max-s", "controller.start.max_duration_s", float, "longest start phase, s [3]"),
     ("--online-below-m", "controller.online_below_m", float,
-     "ours: update online only while the task error is under this, m [always]"),
+     "ours: update online only while the task error is under this, m (inf: always) [planar 0.1, 3d always]"),
     ("--eta1", "online.eta1", float, "ours: η1 of eq. 14 [1e-3]"),
-    ("--eta2", "online.eta2", float, "ours: η2 of eq. 14 [50]"),
+    ("--eta2", "online.eta2", float, "ours: η2 of eq. 14 [planar 50, 3d 200]"),
     ("--hold-off-s", "online.hold_off_s", float, "ours: no online update in the first seconds of motion, s [2]"),
-    ("--max-step-gain", "online.max_step_gain", float, "ours: cap on the share of the approximation error one update removes [1]"),
+    ("--max-step-gain", "online.max_step_gain", float, "ours: cap on the share of the approximation error one update removes (inf: the paper's plain law) [0.1]"),
     ("--wls-window", "wls.window", int, "wls: transitions in the sliding window [20]"),
     ("--wls-forgetting", "wls.forgetting", float, "wls: weight λ^age of older transitions [0.9]"),
     ("--wls-ridge", "wls.ridge", float, "wls: pull toward the previous estimate, × probe amplitude² [0.1]"),
@@ -128,7 +122,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus
     over: dict = {}
     for opt, path, _, _ in PARAMETERS:
         _set(over, path, params[path.replace(".", "__")])
-    fields = _merge(base, over)
+    fields = merged(base, over)
     fields.pop("task", None), fields.pop("method", None)
     if model_path is not None:
         fields["model_path"] = model_path

@@ -7,11 +7,12 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from schemas.tasks import TaskName, task_spec
+from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.estimator.adaptive import OnlineConfig
 from services.experiment.replay import ReplayConfig
 from services.experiment.wls import WLSConfig
+from services.tuned import controller_settings, merged, online_settings
 
 Method = Literal["ours", "ours-offline", "wls", "replay"]
 METHODS: tuple[str, ...] = ("ours", "ours-offline", "wls", "replay")
@@ -33,19 +34,16 @@ class EvalConfig(BaseModel):
 
     @classmethod
     def build(cls, task: str, method: str, start_phase: bool | None = None, **fields) -> "EvalConfig":
-        """The defaults of `method` on `task`: sim clock, the whole budget, the start phase on planar tasks,
-        refused steps avoided, online updates for `ours` only. `fields` override (nested dicts are merged into the defaults)."""
-        planar = task_spec(task).l == 2
-        controller = {"task": task, "clock": "sim", "stop_when": "budget", "online": method == "ours",
-                      "start": {"enabled": planar if start_phase is None else start_phase},
-                      "refusals": {"enabled": True}}
-        online = {"enabled": method == "ours"}
-        for name, base in (("controller", controller), ("online", online)):
-            extra = fields.pop(name, None) or {}
-            for part in ("start", "refusals"):
-                if part in extra and name == "controller":
-                    base[part] = {**base[part], **extra.pop(part)}
-            base.update(extra)
+        """The defaults of `method` on `task`: sim clock, the whole budget, the reported settings of the task
+        (services/tuned.py: start phase, refused steps, damping, online update law), online updates for
+        `ours` only. `fields` override (nested dicts are merged into the defaults)."""
+        controller = merged(controller_settings(task), {"task": task, "clock": "sim", "stop_when": "budget",
+                                                         "online": method == "ours"})
+        if start_phase is not None:
+            controller["start"]["enabled"] = start_phase
+        online = merged(online_settings(task), {"enabled": method == "ours"})
+        controller = merged(controller, fields.pop("controller", None) or {})
+        online = merged(online, fields.pop("online", None) or {})
         return cls(task=task, method=method, controller=ControllerConfig(**controller),
                    online=OnlineConfig(**online), **fields)
 
