@@ -149,13 +149,13 @@ def _error_panel(ax, run: RunSummary) -> None:
         labelled.add(label)
         return label
 
-    for g in run.goals:
+    for i, g in enumerate(run.goals):
         colour = goal_colour(g)
         if g.arrival_s is not None:
             ax.axvline(g.arrival_s, color=colour, lw=1, alpha=0.8, label=once("goal arrives (id, response)"))
             right_half = g.arrival_s > run.end_s / 2  # label towards the middle, so it stays inside the axes
             label = ax.annotate(f"{g.goal_id}\n{response_text(g)}", xy=(g.arrival_s, 1),
-                                xycoords=("data", "axes fraction"), xytext=(-3 if right_half else 3, -3),
+                                xycoords=("data", "axes fraction"), xytext=(-3 if right_half else 3, -3 - 20 * (i % 2)),
                                 textcoords="offset points", ha="right" if right_half else "left", va="top",
                                 fontsize=7, color=colour)
             label.set_in_layout(False)
@@ -169,7 +169,7 @@ def _error_panel(ax, run: RunSummary) -> None:
             label.set_in_layout(False)
     ax.set_yscale("log")
     low, high = ax.get_ylim()
-    ax.set_ylim(low, high * (high / low) ** 0.2)  # headroom for the goal labels at the top
+    ax.set_ylim(low, high * (high / low) ** 0.3)  # headroom for the goal labels (two staggered rows) at the top
     ax.yaxis.set_major_formatter(LogFormatter())
     ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
     ax.set_ylabel("task error ‖Δx‖ (cm)")
