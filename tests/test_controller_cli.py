@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
 import numpy as np
 
 from conftest import ROOT
+from services.controller.cli import new_goal_id
 from test_controller_service import controller_thread, make_plant
 
 
@@ -58,3 +60,8 @@ def test_send_wait_status_and_their_exit_codes(router, bus_config, bus):
         cancelled = dlo("goal", "wait", "--goal-id", "far", "--quiet", "--timeout-s", "10", endpoint=router)
         assert cancelled.returncode == 1 and "cancelled by the operator" in cancelled.stdout
     plant.close()
+
+
+def test_generated_goal_ids_are_fresh_and_name_the_goal_of_a_file():
+    assert re.fullmatch(r"goal-3-[0-9a-f]{4}", new_goal_id(3)) and re.fullmatch(r"goal-[0-9a-f]{8}", new_goal_id())
+    assert len({new_goal_id(3) for _ in range(20)}) > 1

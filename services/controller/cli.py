@@ -144,6 +144,12 @@ def goal():
     """
 
 
+def new_goal_id(index: int | None = None) -> str:
+    """A fresh goal id (a new id makes the estimator start from its offline weights); with the index of a
+    goals file's goal in it, so logs and plots say which goal it was."""
+    return f"goal-{index}-{uuid.uuid4().hex[:4]}" if index is not None else f"goal-{uuid.uuid4().hex[:8]}"
+
+
 def _goal_from_options(goals_file, index, positions, targets, goal_id) -> GoalShape:
     if goals_file is not None:
         from services.robot_io.goals import load_goals
@@ -168,7 +174,7 @@ def _goal_from_options(goals_file, index, positions, targets, goal_id) -> GoalSh
 @click.option("--tolerance-m", type=float, default=None, help="Success below this task error, m (default 0.05).")
 @click.option("--time-budget-s", type=float, default=None, help="Give up after this long, s (default 30).")
 @click.option("--raw", default=None, help="Put this text on the goal key as it is (any client's JSON).")
-@click.option("--goal-id", default=None, help="Name of the goal (default: generated).")
+@click.option("--goal-id", default=None, help="Name of the goal (default: generated, unique: goal-INDEX-xxxx for a file's goal).")
 @click.option("--timeout-s", type=float, default=5.0, show_default=True, help="How long to wait for the answer, s.")
 @bus_options(default_mode="client")
 def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s, raw, goal_id, timeout_s,
@@ -185,7 +191,7 @@ def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s,
     if raw is not None:
         payload, gid = raw.encode(), goal_id_of(raw.encode())
     else:
-        gid = goal_id or f"goal-{uuid.uuid4().hex[:8]}"
+        gid = goal_id or new_goal_id(index if goals_file else None)
         msg = _goal_from_options(goals_file, index, positions, targets, gid)
         updates = {k: v for k, v in (("tolerance_m", tolerance_m), ("time_budget_s", time_budget_s)) if v is not None}
         if updates:
