@@ -15,7 +15,7 @@ from typing import Iterator
 from schemas.keys import CONTROLLER_STATUS
 from services.recorder.mcap_file import PART_SUFFIX
 from services.recorder.reader import Recorded, is_mcap, message_counts, read_messages, recording_files
-from services.recorder.run_summary import (GoalSummary, RunSummary, Series, outcome_text, plural, response_text,
+from services.recorder.run_summary import (GoalSummary, RunSummary, Series, plural, response_text,
                                            run_topics, summarize_run)
 
 
@@ -163,7 +163,7 @@ def _error_panel(ax, run: RunSummary) -> None:
             kind = "success" if g.success else "failure"
             ax.plot(g.outcome_s, g.final_error_m * 100, ls="none", marker="o" if g.success else "X", ms=8,
                     color=colour, label=once(f"outcome: {kind} (final error)"))
-            label = ax.annotate(f"{outcome_text(g)}\n{g.final_error_m * 100:.2f} cm",
+            label = ax.annotate(f"{kind}\n{g.final_error_m * 100:.2f} cm",  # why it failed: in the printed lines
                                 xy=(g.outcome_s, g.final_error_m * 100), xytext=(-4, 8), textcoords="offset points",
                                 ha="right", fontsize=7, color=colour)
             label.set_in_layout(False)
