@@ -161,12 +161,25 @@ class RobotIO:
 def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threading.Event | None = None) -> None:
     """Connect the robot, run the service until SIGINT/SIGTERM (or `stop`), then stop and disconnect it."""
     robot.connect()
+    stopped = False
+
+    def stop_robot() -> None:
+        nonlocal stopped
+        if not stopped:
+            stopped = True
+            robot.stop()
+            robot.disconnect()
+
     try:
         with run_service(cfg.name, bus_config, stop) as svc:
             svc.log.info("%s backend, task %s, %s clock", robot.name, robot.task.name, cfg.clock)
             if hasattr(robot, "attach_bus"):  # a backend with bus duties of its own (ur5: robot/fault, robot/clear)
                 robot.attach_bus(svc.bus)
-            RobotIO(robot, cfg, svc).run()
+            try:
+                RobotIO(robot, cfg, svc).run()
+            finally:
+                # before the session closes: a backend's own threads (the ur5 monitor) publish on it, and a
+                # session closed under a publishing thread can hang the exit
+                stop_robot()
     finally:
-        robot.stop()
-        robot.disconnect()
+        stop_robot()  # also when the bus never opened
