@@ -205,15 +205,14 @@ def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline
     from services.bus.lifecycle import setup_logging
     from services.estimator.adaptive import OnlineConfig
     from services.estimator.service import EstimatorConfig, serve
-    from services.tuned import merged, online_settings
+    from services.tuned import online_settings
 
     setup_logging()
+    given = {k: v for k, v in (("eta2", eta2), ("max_step_gain", max_step_gain)) if v is not None}
+    given.update(enabled=not offline, eta1=eta1, hold_off_s=hold_off_s)
     cfg = EstimatorConfig(task=task, model_path=model_path, state_file=state_file, resume=not no_resume,
                           reset_on_new_goal=not keep_on_new_goal, save_period_s=save_period_s,
-                          online=OnlineConfig(**merged(online_settings(task), {
-                              "enabled": not offline, "eta1": eta1, "hold_off_s": hold_off_s,
-                              **({} if eta2 is None else {"eta2": eta2}),
-                              **({} if max_step_gain is None else {"max_step_gain": max_step_gain})})))
+                          online=OnlineConfig(**{**online_settings(task), **given}))
     try:
         serve(cfg, bus_config)
     except (FileNotFoundError, ValueError) as e:
