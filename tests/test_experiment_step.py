@@ -63,10 +63,10 @@ def test_the_stepper_runs_the_start_phase_then_eq_13_and_blocks_a_refused_direct
     straight = np.stack([np.linspace(-0.22, 0.22, 8), np.zeros(8)], axis=1)
     J = np.tile(np.eye(2, 6), (8, 1))                     # every feature follows end 0's x, y
     first = st.command(sample(0, straight), J, 0.0)
-    assert st.in_start and first[0] > 0 and first[2] > 0  # the ends approach, end 0 turns toward the bulge
+    assert st.stage == "start" and first[0] > 0 and first[2] > 0  # the ends approach, end 0 turns toward the bulge
     st.accept(sample(0, straight))
     law = st.command(sample(3, straight, first), J, 0.3)  # the start phase is over at its time limit
-    assert not st.in_start
+    assert st.tracking
     assert np.allclose(law, cfg.law.command(SPEC, J, st.task_error(sample(3, straight))))
     blocked = st.command(sample(4, straight, np.zeros(6)), J, 0.4)   # that command came back refused
     assert st.refusals == 1

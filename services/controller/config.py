@@ -9,7 +9,9 @@ from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName, TaskSpec, task_spec
 from services.controller.control_law import axis_limits, control_velocity
+from services.controller.crossing import Crossing
 from services.controller.start_phase import StartPhase
+from services.controller.stuck import StuckCheck
 
 DEFAULT_WORKSPACE = {2: ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), 3: ((-1.0, -1.0, 0.0), (1.0, 1.0, 1.7))}
 """Per l: (low, high) corner of the box goals must lie in, m (the twin's workspace; 3D down to the floor)."""
@@ -57,6 +59,10 @@ class ControllerConfig(BaseModel):
                                 "flip its branch, while near it the local model decides the final precision")
     start: StartPhase = Field(default_factory=StartPhase,
                               description="planar tasks: bend toward the goal's branch before eq. 13 (off by default)")
+    crossing: Crossing = Field(default_factory=Crossing,
+                               description="planar tasks: snap the object to the goal's side of its chord first (off by default)")
+    stuck: StuckCheck = Field(default_factory=StuckCheck,
+                              description="recover when eq. 13 stops making progress far from the goal (off by default)")
     refusals: Refusals = Field(default_factory=Refusals, description="after a refused step (off by default)")
     stop_when: Literal["settled", "budget"] = Field(
         "settled", description="settled: a goal succeeds once its error settled under the tolerance; "

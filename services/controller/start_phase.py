@@ -90,15 +90,20 @@ def current_chord_pose(ends_pos: np.ndarray, ends_quat: np.ndarray) -> ChordPose
 
 
 def start_velocity(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, target: ChordPose,
-                   cfg: StartPhase) -> np.ndarray | None:
+                   cfg: StartPhase, turning_rad: float | None = None) -> np.ndarray | None:
     """ṙ (n,) that drives the chord pose toward `target`, or None once it is reached.
 
     The ends move along their chord (symmetrically when both move), each movable end turns toward its
-    target angle; an end that cannot move keeps its angle and the other end does the separating."""
+    target angle; an end that cannot move keeps its angle and the other end does the separating.
+    `turning_rad`: the object's unwrapped total turning (crossing.turning_rad); given, a movable end
+    also turns off any full turn (a loop) the object has wound up, instead of taking the nearest angle."""
     now = current_chord_pose(ends_pos, ends_quat)
+    movable = [bool(axes) for axes in task.end_axes]
+    if turning_rad is not None:
+        now = (ChordPose(now.length_m, now.angle0_rad, now.angle0_rad + turning_rad) if movable[1]
+               else ChordPose(now.length_m, now.angle1_rad - turning_rad, now.angle1_rad))
     d_len = target.length_m - now.length_m
     d_ang = np.array([target.angle0_rad - now.angle0_rad, target.angle1_rad - now.angle1_rad])
-    movable = [bool(axes) for axes in task.end_axes]
     reached = abs(d_len) < cfg.done_length_m and all(abs(d) < cfg.done_angle_rad for d, mv in zip(d_ang, movable) if mv)
     if reached:
         return None

@@ -25,9 +25,15 @@ from schemas.messages import JacobianRequest, Transition
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.controller.control_law import bound_velocity
-from services.controller.scoring import target_error
+from services.controller.pose_servo import pose_velocity, shape_end_poses
+from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
+from services.controller.scoring import target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity
-from services.controller.validation import ValidGoal
+from services.controller.stuck import stuck_reason
+from services.controller.validation import ValidGoal, observed_length_m
+from services.robot_io.kinematics import quat_conjugate, quat_multiply, rotvec_from_quat
+
+_SIDES = {1: "left", -1: "right"}
 
 
 @dataclass(frozen=True)
@@ -83,21 +89,45 @@ def avoid_blocked(r_dot: np.ndarray, blocked: list[np.ndarray], limits: np.ndarr
 
 
 class GoalStepper:
-    """The per-goal decisions: what to ask the estimator, what to command, when the start phase ends."""
+    """The per-goal decisions: what to ask the estimator, what to command, and which stage the goal is in.
 
-    def __init__(self, task: TaskSpec, cfg: ControllerConfig, goal: ValidGoal, m: int | None = None):
+    Stages, in order: `crossing` (planar: the object is on the other side of its chord from the goal and
+    is snapped through, services/controller/crossing.py), `start` (planar: bend toward the goal's chord
+    pose, start_phase.py), `tracking` (eq. 13). While tracking, an error that stops falling far from
+    the goal (stuck.py) starts `recovering`: in planar tasks the crossing manoeuvre toward the goal's
+    side, then the start phase again; in 3D the ends go to the poses the goal's shape implies
+    (pose_servo.py), then eq. 13 again."""
+
+    def __init__(self, task: TaskSpec, cfg: ControllerConfig, goal: ValidGoal, m: int | None = None,
+                 length_m: float | None = None):
         self.task, self.cfg, self.goal = task, cfg, goal
+        self.m = m or max(goal.targets) + 1
+        self.length_m = length_m
         self.bounds = cfg.law.limits(task)
         self.prev: Sample | None = None
         self.last_command: np.ndarray | None = None
         self.blocked: list[tuple[np.ndarray, float]] = []   # (unit direction in ṙ/limits, blocked until s)
         self.refusals = 0
+        self.recoveries = 0
+        self.planar = task.l == 2
         self.start_target: ChordPose | None = None
-        self.in_start = bool(cfg.start.enabled and task.l == 2)
-        if self.in_start:
-            self.start_target = goal_chord_pose(goal.desired, goal.targets, m or max(goal.targets) + 1,
-                                                cfg.start.max_end_angle_rad)
-            self.in_start = self.start_target is not None
+        if cfg.start.enabled and self.planar:
+            self.start_target = goal_chord_pose(goal.desired, goal.targets, self.m, cfg.start.max_end_angle_rad)
+        whole = self.planar and list(goal.targets) == list(range(self.m))
+        self.goal_side = side_of_chord(goal.desired, 1.0, 0.0) if whole else 0  # sign only; its size below
+        self.stage = ""
+        self.stage_reason = ""
+        self.stage_since_s: float | None = None
+        self.manoeuvre: list[ChordPose] = []
+        self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None
+        self.track_times_s: list[float] = []
+        self.track_errors_m: list[float] = []
+        self._first = True
+
+    @property
+    def tracking(self) -> bool:
+        """True once eq. 13 drives the goal (False during the manoeuvres before it)."""
+        return self.stage == "tracking"
 
     def task_error(self, sample: Sample) -> np.ndarray:
         """Δxᶜ (|C|, l), m."""
@@ -114,20 +144,116 @@ class GoalStepper:
                                online=self.cfg.online and near)
 
     def command(self, sample: Sample, jacobian: np.ndarray, elapsed_s: float) -> np.ndarray:
-        """ṙ (n,): the start-phase motion while it lasts, then eq. 13 on Ĵᶜ; ValueError from the law."""
+        """ṙ (n,) of this tick's stage: a manoeuvre or eq. 13 on Ĵᶜ; ValueError from the law."""
+        if self._first:
+            self._first = False
+            self._begin(sample, elapsed_s)
         r_dot = None
-        if self.in_start:
-            if elapsed_s < self.cfg.start.max_duration_s - 1e-9:
-                r_dot = start_velocity(self.task, sample.ends_pos, sample.ends_quat, self.start_target, self.cfg.start)
-            if r_dot is not None:
-                r_dot = np.clip(r_dot, -self.bounds, self.bounds)
-            else:
-                self.in_start = False
+        if self.stage == "crossing":
+            r_dot = self._manoeuvre(sample, elapsed_s)
+        elif self.stage == "recovering":
+            r_dot = self._recover(sample, elapsed_s)
+        if r_dot is None and self.stage == "start":
+            r_dot = self._start(sample, elapsed_s)
         if r_dot is None:
-            r_dot = self.cfg.law.command(self.task, jacobian, self.task_error(sample))
+            r_dot = self._track(sample, jacobian, elapsed_s)
         r_dot = self._avoid_refused(sample, r_dot, elapsed_s)
         self.last_command = r_dot
         return r_dot
+
+    # -- stages ------------------------------------------------------------------------------------------------
+
+    def _enter(self, stage: str, elapsed_s: float, reason: str = "") -> None:
+        self.stage, self.stage_since_s, self.stage_reason = stage, elapsed_s, reason
+        if stage == "tracking":
+            self.track_times_s, self.track_errors_m = [], []
+
+    def _length(self, sample: Sample) -> float:
+        if self.length_m is None:
+            self.length_m = observed_length_m(sample.ends_pos, sample.positions)
+        return self.length_m
+
+    def _side(self, positions: np.ndarray, sample: Sample) -> int:
+        return side_of_chord(positions, self._length(sample), self.cfg.crossing.min_side_area)
+
+    def _begin(self, sample: Sample, elapsed_s: float) -> None:
+        """The first stage, from the goal's shape and the one the object is in."""
+        if self.planar and self.cfg.crossing.enabled:
+            goal_side = self._side(self.goal.desired, sample) if self.goal_side else 0
+            self.goal_side = goal_side
+            if goal_side and self._side(sample.positions, sample) == -goal_side:
+                self._plan_manoeuvre("crossing", sample, elapsed_s,
+                                     f"the object bulges to the {_SIDES[-goal_side]} of its chord, the goal to the "
+                                     f"{_SIDES[goal_side]}: snapping it through")
+                return
+        self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
+
+    def _plan_manoeuvre(self, stage: str, sample: Sample, elapsed_s: float, reason: str) -> None:
+        self.manoeuvre = crossing_targets(self.goal_side, self._length(sample), self.cfg.crossing)
+        if not self.goal_side:
+            self.manoeuvre = self.manoeuvre[:1]  # no side to snap to: straighten, then the start phase decides
+        self._enter(stage, elapsed_s, reason)
+
+    def _manoeuvre(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
+        """ṙ of the crossing manoeuvre, or None once it is over (the next stage has been entered)."""
+        cfg = self.cfg.crossing
+        flipped = self.goal_side and len(self.manoeuvre) == 1 and self._side(sample.positions, sample) == self.goal_side
+        timed_out = elapsed_s - self.stage_since_s >= cfg.max_duration_s - 1e-9
+        while self.manoeuvre and not (flipped or timed_out):
+            target = self.manoeuvre[0]
+            turning = turning_rad(sample.ends_pos, sample.ends_quat, sample.positions) if target.angle0_rad == 0 else None
+            r_dot = start_velocity(self.task, sample.ends_pos, sample.ends_quat, target, self.cfg.start, turning)
+            if r_dot is not None:
+                return np.clip(r_dot, -self.bounds, self.bounds)
+            self.manoeuvre.pop(0)
+        self.manoeuvre = []
+        self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
+        return None
+
+    def _start(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
+        r_dot = None
+        if elapsed_s - self.stage_since_s < self.cfg.start.max_duration_s - 1e-9:
+            r_dot = start_velocity(self.task, sample.ends_pos, sample.ends_quat, self.start_target, self.cfg.start)
+        if r_dot is None:
+            self._enter("tracking", elapsed_s)
+            return None
+        return np.clip(r_dot, -self.bounds, self.bounds)
+
+    def _track(self, sample: Sample, jacobian: np.ndarray, elapsed_s: float) -> np.ndarray:
+        self.track_times_s.append(elapsed_s)
+        self.track_errors_m.append(task_error_norm(self.task_error(sample)))
+        stuck = self.cfg.stuck
+        whole = list(self.goal.targets) == list(range(self.m))
+        if self.recoveries < stuck.max_recoveries and (self.planar or whole):
+            why = stuck_reason(self.track_times_s, self.track_errors_m, self.goal.tolerance_m, stuck)
+            if why:
+                self.recoveries += 1
+                count = f"recovery {self.recoveries} of {stuck.max_recoveries}"
+                if self.planar:
+                    self._plan_manoeuvre("recovering", sample, elapsed_s,
+                                         f"{why}: straightening it and snapping it to the goal's side ({count})")
+                else:
+                    self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
+                    self._enter("recovering", elapsed_s, f"{why}: moving the ends to the poses the goal's shape "
+                                                         f"implies ({count})")
+                r_dot = self._recover(sample, elapsed_s)
+                if r_dot is not None:
+                    return r_dot
+        return self.cfg.law.command(self.task, jacobian, self.task_error(sample))
+
+    def _recover(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
+        """ṙ of the recovery under way, or None once it is over (the next stage has been entered)."""
+        if self.planar:
+            return self._manoeuvre(sample, elapsed_s)
+        pos, quat = self.end_pose_target
+        stuck = self.cfg.stuck
+        near = (np.linalg.norm(pos - sample.ends_pos, axis=1).max() < stuck.end_pose_done_m
+                and np.abs(rotvec_from_quat(quat_multiply(quat, quat_conjugate(sample.ends_quat)))).max()
+                < stuck.end_pose_done_rad)
+        if near or elapsed_s - self.stage_since_s >= stuck.end_pose_max_s - 1e-9:
+            self._enter("tracking", elapsed_s)
+            return None
+        return pose_velocity(self.task, sample.ends_pos, sample.ends_quat, pos, quat, stuck.end_pose_servo)
 
     def _avoid_refused(self, sample: Sample, r_dot: np.ndarray, elapsed_s: float) -> np.ndarray:
         cfg = self.cfg.refusals

@@ -83,6 +83,10 @@ def parameter_options(func):
               help="Directory for cases.jsonl, summary.json, table.md, errors.png.")
 @click.option("--cases", "cases_text", default=None, help="Subset: N (the first N), a-b, or i,j,k. Default: all.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
+@click.option("--sequence", is_flag=True,
+              help="Run the cases one after another on one object, each from where the last one ended (an operator's "
+                   "session: no reset between goals); the first from the straight start. One process: --workers is "
+                   "not used.")
 @click.option("--via-bus", is_flag=True,
               help="Run through the real services on sim clock (router, robot-io, estimator, controller), one case "
                    "after the other; ours and ours-offline only.")
@@ -94,7 +98,7 @@ def parameter_options(func):
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus, model_path, start_phase,
+def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequence, via_bus, model_path, start_phase,
                  config_path, quiet, **params):
     """Control each goal of a goals file from the straight start for 30 s of sim time at 10 Hz, and score
     it the paper's way (success: final task error under 5 cm; averages over the successful cases).
@@ -109,13 +113,14 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out results/control-2d-ours
       dlo eval --task 2d --method wls --goals results/goals-2d.json --out /tmp/wls --cases 10 --wls-window 30
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
+      dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/seq --sequence
       dlo report results/control-*      # one table of every run
     """
     from tqdm import tqdm
 
     from services.experiment.config import EvalConfig
     from services.experiment.report import summarize, write_outputs
-    from services.experiment.runner import offline_model, run_cases
+    from services.experiment.runner import offline_model, run_cases, run_sequence
     from services.robot_io.goals import load_goals
 
     base = json.loads(config_path.read_text()) if config_path else {}
@@ -144,7 +149,11 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus
             bar.set_postfix(success=f"{done['ok']}/{bar.n}")
 
         try:
-            if via_bus:
+            if sequence and via_bus:
+                raise click.BadParameter("--sequence runs in process; --via-bus is not for it", param_hint="--sequence")
+            if sequence:
+                cases = run_sequence(cfg, goals_path, indices, on_case)
+            elif via_bus:
                 from services.experiment.bus_runner import run_cases_via_bus
 
                 cases = run_cases_via_bus(cfg, goals_path, indices, on_case, log_dir=out_dir / "logs")
@@ -156,7 +165,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, via_bus
     samples, version = offline_model(cfg)
     summary = summarize(cases, task=task, method=method, offline_samples=samples, model_version=version,
                         tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s, via_bus=via_bus,
-                        workers=1 if via_bus else workers, wall_time_s=round(wall, 1), goals=str(goals_path),
+                        workers=1 if via_bus or sequence else workers, sequence=sequence, wall_time_s=round(wall, 1), goals=str(goals_path),
                         object=gf.object.name, command=shlex.join(["dlo", "eval", *sys.argv[2:]]),
                         parameters=json.loads(cfg.model_dump_json()))
     write_outputs(out_dir, cases, summary)
@@ -191,9 +200,9 @@ def report_command(run_dirs, per_run):
     if per_run:
         click.echo(runs_table({Path(d).name: s for d, s in summaries.items()}), nl=False)
         return
-    seen: dict[tuple[str, str], str] = {}
+    seen: dict[tuple[str, str, bool], str] = {}
     for d, s in summaries.items():
-        other = seen.setdefault((s["task"], s["method"]), d)
+        other = seen.setdefault((s["task"], s["method"], bool(s.get("sequence"))), d)
         if other != d:
             raise click.BadParameter(f"{other} and {d} are both {s['task']} {s['method']}: one row each needs "
                                      f"--runs", param_hint="RUN_DIRS")

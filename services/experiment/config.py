@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.estimator.adaptive import OnlineConfig
-from services.experiment.replay import ReplayConfig
+from services.controller.pose_servo import PoseServo
 from services.experiment.wls import WLSConfig
 from services.tuned import controller_settings, merged, online_settings
 
@@ -28,7 +28,7 @@ class EvalConfig(BaseModel):
     controller: ControllerConfig = Field(description="control law, start phase, period (the controller service's config)")
     online: OnlineConfig = Field(description="online update law (the estimator's config); disabled for ours-offline")
     wls: WLSConfig = Field(default_factory=WLSConfig)
-    replay: ReplayConfig = Field(default_factory=ReplayConfig)
+    replay: PoseServo = Field(default_factory=PoseServo, description="replay: the end pose servo toward the goal's recorded end poses")
     tolerance_m: float = Field(0.05, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
     time_budget_s: float = Field(30.0, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
 

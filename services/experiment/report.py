@@ -50,6 +50,8 @@ def summarize(cases: list[dict], **extra) -> dict:
         "same_side_cases": sum(sides) if sides else None,
         "failed_indices": [c["index"] for c in cases if not c["success"]],
         "undone_steps": sum(c.get("undone_steps", 0) for c in cases),
+        "crossings": sum(bool(c.get("crossed")) for c in cases),
+        "recoveries": sum(c.get("recoveries", 0) for c in cases),
         "avg_case_wall_s": _mean(c.get("wall_s") for c in cases),
     }
     return {**extra, **summary}
@@ -63,12 +65,18 @@ def _samples(n) -> str:
     return "-" if not n else (f"{n / 1000:g}k" if n >= 1000 else str(n))
 
 
+def row_label(summary: dict) -> str:
+    """The table row of a run: its method, and whether its goals ran in sequence (no reset between them)."""
+    label = METHOD_LABELS[summary["method"]]
+    return f"{label}, goals in sequence" if summary.get("sequence") else label
+
+
 def table_rows(summaries: list[dict]) -> dict[str, dict[str, tuple]]:
-    """task → method label → (offline samples, 'k/N', error cm, time s), in method order."""
+    """task → row label → (offline samples, 'k/N', error cm, time s), in method order, sequence runs last."""
     out: dict[str, dict[str, tuple]] = {}
     order = {m: i for i, m in enumerate(METHODS)}
-    for s in sorted(summaries, key=lambda s: order.get(s["method"], 99)):
-        out.setdefault(s["task"], {})[METHOD_LABELS[s["method"]]] = (
+    for s in sorted(summaries, key=lambda s: (bool(s.get("sequence")), order.get(s["method"], 99))):
+        out.setdefault(s["task"], {})[row_label(s)] = (
             _samples(s.get("offline_samples")), f"{s['successes']}/{s['cases']}",
             _fmt(s["avg_task_error_cm"], 3), _fmt(s["avg_task_time_s"], 3))
     return out
@@ -82,7 +90,7 @@ def markdown_table(summaries: list[dict], with_paper: bool = True) -> str:
     header = "| Methods | " + " | ".join(f"{TASK_TITLES[t]}: offline training samples | success rate | "
                                           f"average task error (cm) | average task time (s)" for t in tasks) + " |"
     lines = [header, "|---|" + "---|---|---|---|" * len(tasks)]
-    labels = [l for l in METHOD_LABELS.values() if any(l in rows[t] for t in tasks)]
+    labels = list(dict.fromkeys(label for t in tasks for label in rows[t]))
     for label in labels:
         cells = [" | ".join(rows[t].get(label, ("",) * 4)) for t in tasks]
         lines.append(f"| {label} (twin) | " + " | ".join(cells) + " |")
@@ -137,7 +145,7 @@ def write_outputs(out_dir: Path, cases: list[dict], summary: dict) -> None:
             f.write(json.dumps(c) + "\n")
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out_dir / "table.md").write_text(markdown_table([summary]))
-    title = f"{summary['task']} · {METHOD_LABELS[summary['method']]}: {summary['successes']}/{summary['cases']} succeeded"
+    title = f"{summary['task']} · {row_label(summary)}: {summary['successes']}/{summary['cases']} succeeded"
     plot_errors(cases, out_dir / "errors.png", title, summary.get("tolerance_m", 0.05))
 
 
@@ -145,6 +153,7 @@ def runs_table(runs: dict[str, dict]) -> str:
     """One row per run directory (name → summary): for ablations, where the method alone does not tell them apart."""
     lines = ["| run | task | method | success rate | average task error (cm) | average task time (s) | "
              "last-second success | finals bulging to the other side |", "|---|---|---|---|---|---|---|---|"]
+    runs = {name: {**s, "method": row_label(s)} if s.get("sequence") else s for name, s in runs.items()}
     for name, s in runs.items():
         mirror = "-" if s.get("same_side_cases") is None else str(s["cases"] - s["same_side_cases"])
         lines.append(f"| {name} | {s['task']} | {s['method']} | {s['successes']}/{s['cases']} | "

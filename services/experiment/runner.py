@@ -22,7 +22,7 @@ from services.controller.scoring import GoalScore, score_trajectory, task_error_
 from services.controller.step import GoalStepper, Sample
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
 from services.experiment.config import EvalConfig
-from services.experiment.replay import replay_velocity
+from services.controller.pose_servo import pose_velocity
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
 from services.robot_io.parallel import cached_twin, imap_spawn
@@ -67,8 +67,10 @@ def offline_model(cfg: EvalConfig) -> tuple[int, str]:
     return int(model.meta.get("data", {}).get("samples") or model.meta.get("train_samples") or 0), model.version
 
 
-def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = None) -> dict:
-    """Control goal `index` of `gf` for the time budget; the case as a JSON-ready dict."""
+def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = None, from_start: bool = True) -> dict:
+    """Control goal `index` of `gf` for the time budget; the case as a JSON-ready dict.
+
+    from_start: reset the twin to the straight start first (False: go on from wherever the last case left it)."""
     wall0 = time.perf_counter()
     spec = task_spec(cfg.task)
     if gf.task != cfg.task:
@@ -76,7 +78,8 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     goal_id = goal_id or f"case-{index}"
     period = cfg.controller.period_s
     robot = cached_twin(cfg.task, gf.object, gf.m)
-    robot.reset()
+    if from_start:
+        robot.reset()
     lo, hi = cfg.controller.workspace()
     limits = ObjectLimits(m=gf.m, l=spec.l, length_m=gf.object.length_m, workspace_min_m=lo, workspace_max_m=hi)
     goal_msg = gf.goal_message(index, goal_id=goal_id, tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s)
@@ -87,13 +90,14 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         return {**case, "success": False, "reason": f"goal rejected: {e}", "errors_m": [], "final_error_m": None,
                 "task_time_s": None, "wall_s": time.perf_counter() - wall0}
     goal_rec = gf.goals[index]
-    stepper = GoalStepper(spec, cfg.controller, goal, m=gf.m)
+    stepper = GoalStepper(spec, cfg.controller, goal, m=gf.m, length_m=gf.object.length_m)
     source = jacobian_source(cfg, gf.m)
     score = GoalScore(tolerance_m=goal.tolerance_m, time_budget_s=goal.time_budget_s, stop_when="budget")
     applied = np.zeros(spec.n)
     times, errors = [], []
     counts = {"undone_steps": 0, "clipped_steps": 0, "updates": 0}
     start_phase_s = probe_end_s = None
+    stages: list[tuple[float, str, str]] = []  # (elapsed s, stage entered, why)
     reason = ""
     t0 = robot.sim_time_s
     step = 0
@@ -113,7 +117,9 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         except RuntimeError as e:  # the service would hold and never step again: the case ends here
             reason = str(e)
             break
-        if start_phase_s is None and not stepper.in_start:
+        if not stages or stages[-1][1] != stepper.stage:
+            stages.append((elapsed, stepper.stage, stepper.stage_reason))
+        if start_phase_s is None and stepper.tracking:
             start_phase_s = elapsed
         if probe_end_s is None and cfg.method == "wls" and source.initialised:
             probe_end_s = elapsed
@@ -138,6 +144,9 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         "journal_success": bool(ran_out and last.max() < goal.tolerance_m),
         "same_side": (bend_sign(final) == bend_sign(np.asarray(goal_rec.positions))) if spec.l == 2 else None,
         "start_phase_s": start_phase_s,
+        "stages": [[t, name] for t, name, _ in stages],
+        "crossed": any(name == "crossing" for _, name, _ in stages),
+        "recoveries": stepper.recoveries,
         "probe_end_s": probe_end_s,
         **counts,
         "reason": reason or score.verdict(),
@@ -154,7 +163,7 @@ def _command(cfg, spec, stepper: GoalStepper, source, sample: Sample, elapsed: f
              counts: dict) -> np.ndarray:
     """This tick's ṙ for the method; RuntimeError when the loop would have to hold (refused, law error)."""
     if cfg.method == "replay":
-        return replay_velocity(spec, sample.ends_pos, sample.ends_quat, np.asarray(goal_rec.ends_pos),
+        return pose_velocity(spec, sample.ends_pos, sample.ends_quat, np.asarray(goal_rec.ends_pos),
                                np.asarray(goal_rec.ends_quat), cfg.replay)
     reply = source.handle(stepper.request(sample, goal_id))
     if not reply.ok:
@@ -164,7 +173,7 @@ def _command(cfg, spec, stepper: GoalStepper, source, sample: Sample, elapsed: f
         r_dot = stepper.command(sample, np.asarray(reply.jacobian, dtype=float), elapsed)
     except ValueError as e:
         raise RuntimeError(f"control law: {e}") from None
-    if cfg.method == "wls" and not stepper.in_start and not source.initialised:
+    if cfg.method == "wls" and stepper.tracking and not source.initialised:
         probe = source.probe_command()
         if probe is not None:
             return probe
@@ -184,6 +193,19 @@ def _case_job(job: tuple) -> dict:
 
     torch.set_num_threads(1)  # two workers on two cores: one thread each
     return run_case(EvalConfig.model_validate_json(cfg_json), cached_goals(goals_path), index)
+
+
+def run_sequence(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int],
+                 on_case: Callable[[dict], None] = lambda case: None) -> list[dict]:
+    """The cases of `indices` one after another on one object, here, each from wherever the last one left
+    it (an operator's session: nobody resets the object between goals); the first from the straight start."""
+    gf = cached_goals(goals_path)
+    cases = []
+    for k, index in enumerate(indices):
+        case = {**run_case(cfg, gf, int(index), from_start=k == 0), "sequence_position": k}
+        on_case(case)
+        cases.append(case)
+    return cases
 
 
 def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], workers: int = 1,

@@ -1,0 +1,71 @@
+"""Drive the ends to given poses, and the end poses a desired shape implies.
+
+Two users: the replay reference of the experiments (the goal's recorded end poses, no shape feedback),
+and the controller's recovery in 3D (services/controller/step.py), which has only the desired features:
+`shape_end_poses` places each end one feature gap beyond the first (last) feature, along the shape's
+tangent there. Under gravity the equilibrium of a spatial object is essentially unique for given end
+poses, so bringing the ends near the ones the goal implies puts the object back into eq. 13's reach.
+Pure NumPy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from schemas.tasks import TaskSpec
+from services.controller.control_law import axis_limits, bound_velocity
+from services.robot_io.kinematics import (quat_conjugate, quat_from_rotvec, quat_multiply, rotvec_from_quat,
+                                          task_vector, x_axis)
+
+
+class PoseServo(BaseModel):
+    gain_1_s: float = Field(1.0, gt=0, description="proportional gain on the end pose error, 1/s")
+    max_linear_m_s: float = Field(0.05, gt=0, description="bound on every linear axis, m/s")
+    max_angular_rad_s: float = Field(0.5, gt=0, description="bound on every angular axis, rad/s")
+
+
+def pose_velocity(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, goal_pos: np.ndarray,
+                  goal_quat: np.ndarray, cfg: PoseServo) -> np.ndarray:
+    """ṙ (n,) toward the given end poses: gain × (position error, rotation vector of the orientation
+    error), world frame, scaled as a whole into the per-axis bounds (so the ends move in straight lines)."""
+    twists = np.zeros((2, 6))
+    twists[:, :3] = cfg.gain_1_s * (np.asarray(goal_pos, float) - np.asarray(ends_pos, float))
+    err = quat_multiply(np.asarray(goal_quat, float), quat_conjugate(np.asarray(ends_quat, float)))
+    twists[:, 3:] = cfg.gain_1_s * rotvec_from_quat(err)
+    r_dot = task_vector(task, twists)
+    return bound_velocity(r_dot, axis_limits(task, cfg.max_linear_m_s, cfg.max_angular_rad_s))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def turn_x_axis(quat: np.ndarray, tangent: np.ndarray) -> np.ndarray:
+    """`quat` turned by the smallest rotation that brings its x axis onto `tangent` (the roll about the
+    tangent is kept as it is)."""
+    x = _unit(x_axis(quat))
+    t = _unit(np.asarray(tangent, dtype=float))
+    axis = np.cross(x, t)
+    angle = float(np.arctan2(np.linalg.norm(axis), float(x @ t)))
+    if np.linalg.norm(axis) < 1e-9:
+        return np.asarray(quat, dtype=float).copy()
+    return quat_multiply(quat_from_rotvec(_unit(axis) * angle), np.asarray(quat, dtype=float))
+
+
+def shape_end_poses(desired: np.ndarray, ends_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """End positions (2, 3) and orientations (2, 4) that a desired shape of all m features implies.
+
+    desired: (m, l) positions of every feature, in order (m ≥ 3), m. The tangent at each end is
+    extrapolated from the first (last) two feature gaps; each end is one gap beyond its feature; each
+    gripper keeps its current roll (`ends_quat`), turned so that its x axis is that tangent (the object's
+    x axis points from end 0 toward end 1)."""
+    x = np.zeros((len(desired), 3))
+    x[:, : np.shape(desired)[1]] = np.asarray(desired, dtype=float)
+    seg = np.diff(x, axis=0)
+    h = float(np.linalg.norm(seg, axis=1).mean())
+    t0 = _unit(2 * _unit(seg[0]) - _unit(seg[1]))
+    t1 = _unit(2 * _unit(seg[-1]) - _unit(seg[-2]))
+    pos = np.array([x[0] - h * t0, x[-1] + h * t1])
+    quat = np.array([turn_x_axis(ends_quat[0], t0), turn_x_axis(ends_quat[1], t1)])
+    return pos, quat
