@@ -81,6 +81,9 @@ _FACTORIES: dict[type[m.Message], Callable[[int], m.Message]] = {
     m.ServiceHealth: lambda i: m.ServiceHealth(service="examples", state="running", detail=f"example {i}"),
     m.RobotFault: lambda i: m.RobotFault(backend="ur5", fault="" if i % 2 else "192.168.1.10: protective stop"),
     m.ClearFault: lambda i: m.ClearFault(operator=f"example-{i}", unlock_protective_stop=i % 2 == 1),
+    m.RobotRequest: lambda i: m.RobotRequest(request_id=f"home-{i}", operator=f"example-{i}"),
+    m.RobotResponse: lambda i: m.RobotResponse(request_id=f"home-{i}", operation="home", accepted=True, done=i % 2 == 1,
+                                               reason="home reached after 3.2 s" if i % 2 else "driving the ends home"),
     m.InvalidMessage: lambda i: m.InvalidMessage(key="dlo/sim/robot/command", error="example: not JSON",
                                                  payload_b64=base64.b64encode(b"\x00garbage").decode()),
 }

@@ -38,6 +38,9 @@ CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with
 ROBOT_FAULT = Key("robot/fault", m.RobotFault, "robot_io latched a fault (stopped until cleared), or cleared it")
 ROBOT_CLEAR = Key("robot/clear", m.ClearFault, "queryable: operator clears a latched fault, RobotFault back",
                   reply=m.RobotFault)
+ROBOT_HOME = Key("robot/home", m.RobotRequest, "operator: drive the ends to the rig's home pose at bounded speed")
+ROBOT_RESET = Key("robot/reset", m.RobotRequest, "operator: put the twin's object back to its straight start (a real rig refuses)")
+ROBOT_RESPONSE = Key("robot/response", m.RobotResponse, "robot_io answers each home or reset request")
 HEALTH = Key("health/*", m.ServiceHealth, "each service's health, on health/<service>")
 ALIVE = "alive"
 """Liveliness tokens: dlo/<rig>/alive/<service> exists while the service runs."""
@@ -45,7 +48,7 @@ ALIVE = "alive"
 ALL_KEYS: tuple[Key, ...] = (
     FEATURES_TWIN, FEATURES_VISION, ROBOT_STATE, ROBOT_COMMAND, GOAL, GOAL_CANCEL, GOAL_RESPONSE, GOAL_OUTCOME,
     CONTROLLER_STATUS, JACOBIAN, JACOBIAN_REQUEST_LOG, JACOBIAN_REPLY_LOG, CAMERA_FRAME, HEALTH,
-    ROBOT_FAULT, ROBOT_CLEAR,
+    ROBOT_FAULT, ROBOT_CLEAR, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE,
 )
 
 

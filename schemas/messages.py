@@ -129,6 +129,10 @@ class GoalOutcome(Message):
     task_time_s: Finite | None = Field(None, description="time until the error first fell under the tolerance, s")
     elapsed_s: Finite = Field(0.0, description="time from acceptance to the end, s")
     reason: str = Field("", max_length=1000)
+    result: Literal["succeeded", "failed", "preempted", "cancelled"] | None = Field(
+        None, description="how it ended: preempted by a newer goal, cancelled by an operator (or a robot home/reset)")
+    stage: str = Field("", max_length=20, description="the stage it ended in (crossing, start, tracking, recovering)")
+    recoveries: int = Field(0, ge=0, description="how often the controller tried to recover from a stuck error")
 
 
 class Transition(Message):
@@ -205,6 +209,10 @@ class ControllerStatus(Message):
     tick_period_s: Finite | None = Field(None, description="time since the previous tick, s")
     tick_latency_s: Finite | None = Field(None, description="newest state sample to command, s")
     reason: str = Field("", max_length=1000, description="why it holds or stopped")
+    stage: Literal["", "crossing", "start", "tracking", "recovering"] = Field(
+        "", description="while running: crossing (snapping a planar object to the goal's side), start (bending "
+                        "toward the goal's chord pose), tracking (eq. 13), recovering (after a stuck error)")
+    stage_reason: str = Field("", max_length=1000, description="why the goal is in that stage")
     last_outcome: GoalOutcome | None = None
     last_response: GoalResponse | None = Field(
         None, description="the answer to the latest goal received, repeated so a client that missed it can read it")
@@ -261,6 +269,25 @@ class ClearFault(Message):
     unlock_protective_stop: bool = Field(False, description="UR: also unlock a protective stop through the dashboard server")
 
 
+class RobotRequest(Message):
+    """An operator asks robot_io to home the robot or reset the object (`dlo robot home|reset`)."""
+
+    kind: Literal["dlo.RobotRequest/v1"] = "dlo.RobotRequest/v1"
+    request_id: str = Field(min_length=1, max_length=100)
+    operator: str = Field("", max_length=100, description="who asks, for the record")
+
+
+class RobotResponse(Message):
+    """robot_io's answer to a RobotRequest: refused (with why), accepted, then done or failed."""
+
+    kind: Literal["dlo.RobotResponse/v1"] = "dlo.RobotResponse/v1"
+    request_id: str = Field(max_length=100)
+    operation: Literal["home", "reset"]
+    accepted: bool
+    done: bool = Field(False, description="the operation is over (the robot is home; the object is reset)")
+    reason: str = Field("", max_length=1000, description="why it was refused or failed, or what was done")
+
+
 class InvalidMessage(Message):
     """What the recorder writes for a payload that failed to decode or validate."""
 
@@ -273,5 +300,5 @@ class InvalidMessage(Message):
 ALL_MESSAGES: tuple[type[Message], ...] = (
     FeaturePositions, EndEffectorState, VelocityCommand, GoalShape, GoalCancel, GoalResponse, GoalOutcome,
     Transition, JacobianRequest, JacobianReply, ControllerStatus, CameraFrame, ServiceHealth, InvalidMessage,
-    RobotFault, ClearFault,
+    RobotFault, ClearFault, RobotRequest, RobotResponse,
 )

@@ -17,10 +17,10 @@ import numpy as np
 from schemas import keys
 from schemas.tasks import task_spec
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
-                              GoalResponse, GoalShape, JacobianReply, VelocityCommand)
+                              GoalResponse, GoalShape, JacobianReply, RobotRequest, VelocityCommand)
 from services.bus import Bus
 from services.bus.lifecycle import run_service
-from services.controller.cli import Inbox
+from services.bus.inbox import Inbox
 from services.controller.config import ControllerConfig
 from services.controller.control_law import axis_limits, is_safe_command
 from services.controller.service import ControllerService
@@ -256,7 +256,7 @@ def test_wall_clock_stale_features_and_dead_estimator_stop_the_motion(bus_config
     plant.close()
 
 
-def test_a_new_goal_replaces_the_running_one(bus_config, bus):
+def test_a_new_goal_preempts_the_running_one_and_a_robot_home_cancels_it(bus_config, bus):
     plant, _ = make_plant(bus, "sim")
     far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
     boxes = inboxes(bus)
@@ -266,6 +266,17 @@ def test_a_new_goal_replaces_the_running_one(bus_config, bus):
         wait_status(boxes, lambda s: s.phase == "running" and s.goal_id == "first" and s.task_error_m is not None)
         assert send(bus, GoalShape(goal_id="second", positions=far.tolist()), boxes, "second").accepted
         replaced = boxes["outcome"].wait(lambda o: o.goal_id == "first", 3)
-        wait_status(boxes, lambda s: s.phase == "running" and s.goal_id == "second")
-    assert replaced is not None and not replaced.success and "replaced by goal 'second'" in replaced.reason
+        running = wait_status(boxes, lambda s: s.phase == "running" and s.goal_id == "second" and s.stage == "tracking")
+        home = bus.publisher(keys.ROBOT_HOME)
+        assert home.wait_matched(5)
+        home.put(RobotRequest(request_id="home-1", operator="test"))
+        cancelled = boxes["outcome"].wait(lambda o: o.goal_id == "second", 3)
+        idle = wait_status(boxes, lambda s: s.stamp_ns > cancelled.stamp_ns and s.phase == "cancelled")
+        steps = plant.step
+        wait_status(boxes, lambda s: s.tick > idle.tick + 3)
+    assert replaced is not None and not replaced.success and replaced.result == "preempted"
+    assert "preempted by goal 'second'" in replaced.reason
+    assert running.stage_reason == ""  # the plain config has no start phase or crossing: eq. 13 from the first tick
+    assert cancelled is not None and cancelled.result == "cancelled" and "sent the robot home (home-1)" in cancelled.reason
+    assert idle.stage == "" and plant.step == steps  # nothing is commanded once the goal is cancelled
     plant.close()

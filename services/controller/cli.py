@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sys
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -15,6 +14,7 @@ import zenoh
 from schemas import keys
 from schemas.messages import ControllerStatus, GoalCancel, GoalOutcome, GoalResponse, GoalShape
 from services.bus import Bus, BusConfig
+from services.bus.inbox import Inbox
 from services.bus.lifecycle import run_service, setup_logging
 from services.controller.config import ControlLaw, ControllerConfig
 from services.controller.validation import goal_id_of
@@ -44,6 +44,11 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 @click.option("--start-phase/--no-start-phase", default=None,
               help="Planar tasks: bend toward the goal's branch before eq. 13 (default: as --config, else on for "
                    "planar tasks).")
+@click.option("--crossing/--no-crossing", default=None,
+              help="Planar tasks: snap the object to the goal's side of its chord first (default: as --config, else on "
+                   "for planar tasks).")
+@click.option("--recovery/--no-recovery", default=None,
+              help="Recover when the error stops falling far from the goal (default: as --config, else on).")
 @click.option("--stop-when", type=click.Choice(["settled", "budget"]), default="settled", show_default=True,
               help="settled: end a goal once its error settled under the tolerance; budget: run the whole budget.")
 @click.option("--dlo-length-m", type=float, default=None,
@@ -56,7 +61,8 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
               help="JSON file with ControllerConfig fields, over the task's reported settings (services/tuned.py); "
                    "the flags above win.")
 @bus_options
-def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, stop_when,
+def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, crossing,
+               recovery, stop_when,
                dlo_length_m, dlo_name, dlo_seed, workspace, config_path, bus_config: BusConfig):
     """Run the shape controller at 10 Hz: ṙ = −α Ĵ⁺ Δx towards the goals put on dlo/<rig>/goal (eq. 13).
 
@@ -79,8 +85,9 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
     law = {**base["law"], "alpha": alpha, "max_linear_m_s": max_linear_m_s, "max_angular_rad_s": max_angular_rad_s}
     cfg = {**base, "task": task, "clock": clock, "features_source": features_source, "law": law,
            "online": not offline, "stop_when": stop_when}
-    if start_phase is not None:
-        cfg["start"] = {**base["start"], "enabled": start_phase}
+    for field, flag in (("start", start_phase), ("crossing", crossing), ("stuck", recovery)):
+        if flag is not None:
+            cfg[field] = {**base[field], "enabled": flag}
     if dlo_length_m is None and (dlo_name is not None or dlo_seed is not None):
         from services.robot_io.twin.catalogue import resolve_one
 
@@ -102,31 +109,6 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
 
 
 # -- operator commands -----------------------------------------------------------------------------------------
-
-class Inbox:
-    """Collects messages from a subscription; wait() blocks until one satisfies a predicate."""
-
-    def __init__(self):
-        self._cond = threading.Condition()
-        self.items: list = []
-
-    def add(self, msg) -> None:
-        with self._cond:
-            self.items.append(msg)
-            self._cond.notify_all()
-
-    def wait(self, predicate, timeout_s: float):
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while True:
-                for item in self.items:
-                    if predicate(item):
-                        return item
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return None
-                self._cond.wait(remaining)
-
 
 def _open(bus_config: BusConfig):
     return zenoh.open(bus_config.zenoh_config())
@@ -245,8 +227,9 @@ def goal_cancel(goal_id, bus_config: BusConfig):
 def describe_outcome(o: GoalOutcome) -> str:
     err = f"{o.final_error_m * 100:.2f} cm" if o.final_error_m is not None else "n/a"
     tt = f"{o.task_time_s:.1f} s" if o.task_time_s is not None else "never under tolerance"
-    return (f"goal {o.goal_id!r} {'succeeded' if o.success else 'failed'}: final task error {err}, "
-            f"task time {tt}, elapsed {o.elapsed_s:.1f} s ({o.reason})")
+    recovered = f", {o.recoveries} recoveries" if o.recoveries else ""
+    return (f"goal {o.goal_id!r} {o.result or ('succeeded' if o.success else 'failed')}: final task error {err}, "
+            f"task time {tt}, elapsed {o.elapsed_s:.1f} s{recovered} ({o.reason})")
 
 
 def wait_outcome(bus: Bus, goal_id: str | None, timeout_s: float, progress=None) -> GoalOutcome | str:
@@ -297,7 +280,7 @@ def goal_wait(goal_id, timeout_s, quiet, bus_config: BusConfig):
     def progress(s: ControllerStatus) -> None:
         if not quiet:
             err = f"{s.task_error_m * 100:.1f} cm" if s.task_error_m is not None else "-"
-            click.echo(f"  {s.phase:8s} {s.elapsed_s:5.1f} s  task error {err}  {s.reason}", err=True)
+            click.echo(f"  {s.phase:8s} {s.stage or '-':10s} {s.elapsed_s:5.1f} s  task error {err}  {s.reason}", err=True)
 
     with _open(bus_config) as session:
         bus = Bus(session, bus_config.rig)
@@ -315,6 +298,8 @@ def describe_status(s: ControllerStatus) -> str:
     period = f"{s.tick_period_s * 1000:5.1f} ms" if s.tick_period_s is not None else "    - "
     latency = f"{s.tick_latency_s * 1000:5.2f} ms" if s.tick_latency_s is not None else "    - "
     line = f"{s.phase:9s} goal {s.goal_id or '-':20s} error {err}  t {s.elapsed_s:5.1f} s  tick {period}  latency {latency}"
+    if s.stage:
+        line += f"  stage {s.stage}" + (f" ({s.stage_reason})" if s.stage_reason else "")
     return line + (f"  {s.reason}" if s.reason else "")
 
 

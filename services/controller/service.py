@@ -22,7 +22,7 @@ import numpy as np
 
 from schemas import keys
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
-                              GoalResponse, GoalShape, JacobianReply, VelocityCommand)
+                              GoalResponse, GoalShape, JacobianReply, RobotRequest, VelocityCommand)
 from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
 from services.bus.typed import Invalid, Latest
@@ -58,6 +58,7 @@ class Run:
     holding_since_mono_s: float | None = None
     hold_reason: str = ""
     ended: bool = False
+    logged_stage: str = ""  # the stage last written to the log
 
 
 class ControllerService:
@@ -76,6 +77,8 @@ class ControllerService:
         self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE)
         b.subscribe(keys.GOAL, self._on_goal, on_invalid=self._on_bad_goal)
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
+        b.subscribe(keys.ROBOT_HOME, lambda r: self._on_robot_request("sent the robot home", r))
+        b.subscribe(keys.ROBOT_RESET, lambda r: self._on_robot_request("reset the object", r))
         self._lock = threading.RLock()
         self._wake = threading.Event()
         self.run: Run | None = None
@@ -126,11 +129,12 @@ class ControllerService:
             return
         with self._lock:
             if self.run is not None:
-                self._finish(False, f"replaced by goal {goal.goal_id!r}", phase="cancelled")
+                self._finish(False, f"preempted by goal {goal.goal_id!r}", phase="cancelled", result="preempted")
             score = GoalScore(tolerance_m=valid.tolerance_m, time_budget_s=valid.time_budget_s,
                               stop_when=self.cfg.stop_when, settle_window_s=self.cfg.settle_window_s,
                               settle_band_m=self.cfg.settle_band_m)
-            self.run = Run(valid, score, GoalStepper(self.spec, self.cfg, valid, m=limits.m), time.monotonic())
+            stepper = GoalStepper(self.spec, self.cfg, valid, m=limits.m, length_m=limits.length_m)
+            self.run = Run(valid, score, stepper, time.monotonic())
             self.phase, self.reason, self.last_error_m = "running", "", None
             self._respond(GoalResponse(goal_id=goal.goal_id, accepted=True,
                                        reason=f"{len(valid.targets)} targets, tolerance {valid.tolerance_m:g} m, "
@@ -146,10 +150,18 @@ class ControllerService:
             elif cancel.goal_id not in ("", run.goal.goal_id):
                 self.log.info("cancel for %r ignored: goal %r runs", cancel.goal_id, run.goal.goal_id)
             else:
-                self._finish(False, "cancelled by the operator", phase="cancelled")
+                self._finish(False, "cancelled by the operator", phase="cancelled", result="cancelled")
         self._wake.set()
 
-    def _finish(self, success: bool, reason: str, phase: str | None = None) -> None:
+    def _on_robot_request(self, what: str, request: RobotRequest) -> None:
+        """An operator takes the robot over (home, reset): the running goal ends, as cancelled."""
+        with self._lock:
+            if self.run is not None:
+                self._finish(False, f"cancelled: the operator {what} ({request.request_id})", phase="cancelled",
+                             result="cancelled")
+        self._wake.set()
+
+    def _finish(self, success: bool, reason: str, phase: str | None = None, result: str | None = None) -> None:
         """End the current run (caller holds the lock) and publish its outcome."""
         run = self.run
         if run is None:
@@ -161,7 +173,9 @@ class ControllerService:
         if self.cfg.clock == "wall":
             elapsed = time.monotonic() - run.accepted_mono_s
         outcome = GoalOutcome(goal_id=run.goal.goal_id, success=success, final_error_m=score.last_error_m,
-                              task_time_s=score.first_under_s, elapsed_s=max(0.0, elapsed), reason=reason[:1000])
+                              task_time_s=score.first_under_s, elapsed_s=max(0.0, elapsed), reason=reason[:1000],
+                              result=result or ("succeeded" if success else "failed"), stage=run.stepper.stage,
+                              recoveries=run.stepper.recoveries)
         self.last_outcome = outcome
         self.phase = phase or ("succeeded" if success else "failed")
         self.reason = reason
@@ -348,6 +362,10 @@ class ControllerService:
             raise Hold(f"control law: {e}") from None
         if not is_safe_command(r_dot, self.bounds):
             raise Hold("control law produced an unsafe command; holding still")
+        if run.stepper.stage != run.logged_stage:
+            run.logged_stage = run.stepper.stage
+            self.log.info("goal %r: %s%s", goal.goal_id, run.logged_stage,
+                          f" ({run.stepper.stage_reason})" if run.stepper.stage_reason else "")
         return r_dot, sample
 
     def _goal_clock(self, obs: Observation) -> float:
@@ -394,6 +412,7 @@ class ControllerService:
                 elapsed = (run.last_time_s - run.start_time_s) if (run.start_time_s is not None and self.cfg.clock == "sim") \
                     else time.monotonic() - run.accepted_mono_s
             status = ControllerStatus(
+                stage=run.stepper.stage if run else "", stage_reason=run.stepper.stage_reason[:1000] if run else "",
                 phase=self.phase, goal_id=run.goal.goal_id if run else (self.last_outcome.goal_id if self.last_outcome else ""),
                 task_error_m=self.last_error_m, elapsed_s=max(0.0, elapsed), tick=self.tick_count,
                 tick_period_s=period, tick_latency_s=latency_s, reason=self.reason[:1000],

@@ -25,7 +25,7 @@ from schemas.messages import JacobianRequest, Transition
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.controller.control_law import bound_velocity
-from services.controller.pose_servo import pose_velocity, shape_end_poses
+from services.robot_io.pose_servo import pose_velocity, shape_end_poses
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
 from services.controller.scoring import target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity

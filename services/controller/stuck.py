@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, Field
 
-from services.controller.pose_servo import PoseServo
+from services.robot_io.pose_servo import PoseServo
 
 
 class StuckCheck(BaseModel):

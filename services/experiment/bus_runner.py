@@ -24,7 +24,7 @@ import zenoh
 from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, GoalOutcome, GoalResponse, JacobianReply
 from services.bus import Bus, BusConfig
-from services.controller.cli import Inbox
+from services.bus.inbox import Inbox
 from services.controller.scoring import score_trajectory, target_error, task_error_norm
 from services.estimator.adaptive import OnlineConfig
 from services.experiment.config import EvalConfig

@@ -94,14 +94,18 @@ def parameter_options(func):
               help="RBFN checkpoint (default: the shipped model of the task).")
 @click.option("--start-phase/--no-start-phase", default=None,
               help="Bend toward the goal's branch before eq. 13 [on for planar tasks].")
+@click.option("--crossing/--no-crossing", default=None,
+              help="Snap a planar object to the goal's side of its chord before the start phase [on for planar tasks].")
+@click.option("--recovery/--no-recovery", default=None,
+              help="Recover when the error stops falling far from the goal [on].")
 @parameter_options
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequence, via_bus, model_path, start_phase,
-                 config_path, quiet, **params):
-    """Control each goal of a goals file from the straight start for 30 s of sim time at 10 Hz, and score
-    it the paper's way (success: final task error under 5 cm; averages over the successful cases).
+                 crossing, recovery, config_path, quiet, **params):
+    """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
+    the object) for 30 s of sim time at 10 Hz, and score it the paper's way (success: final task error under 5 cm; averages over the successful cases).
 
     The in-process run calls the same controller step, control law and estimator core as the services;
     --via-bus runs the services themselves. Writes one JSON line per case (cases.jsonl), summary.json,
@@ -127,6 +131,8 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequenc
     over: dict = {}
     for opt, path, _, _ in PARAMETERS:
         _set(over, path, params[path.replace(".", "__")])
+    _set(over, "controller.crossing.enabled", crossing)
+    _set(over, "controller.stuck.enabled", recovery)
     fields = merged(base, over)
     fields.pop("task", None), fields.pop("method", None)
     if model_path is not None:

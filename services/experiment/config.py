@@ -10,7 +10,7 @@ from pydantic import BaseModel, Field
 from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.estimator.adaptive import OnlineConfig
-from services.controller.pose_servo import PoseServo
+from services.robot_io.pose_servo import PoseServo
 from services.experiment.wls import WLSConfig
 from services.tuned import controller_settings, merged, online_settings
 

@@ -22,7 +22,7 @@ from services.controller.scoring import GoalScore, score_trajectory, task_error_
 from services.controller.step import GoalStepper, Sample
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
 from services.experiment.config import EvalConfig
-from services.controller.pose_servo import pose_velocity
+from services.robot_io.pose_servo import pose_velocity
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
 from services.robot_io.parallel import cached_twin, imap_spawn

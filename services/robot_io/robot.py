@@ -66,3 +66,13 @@ class Robot(abc.ABC):
 
     @abc.abstractmethod
     def disconnect(self) -> None: ...
+
+    def home_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """End positions (2, 3), m, and orientations (2, 4), x y z w, of the rig's home, world frame;
+        ValueError with the reason when the rig has none."""
+        raise ValueError(f"the {self.name} backend has no home pose")
+
+    def reset_object(self) -> RobotState:
+        """Put the object back to its start at once; NotImplementedError with the reason where that is impossible."""
+        raise NotImplementedError(f"the {self.name} backend holds a real object, which software cannot reset: "
+                                  "`dlo robot home` drives the ends home, then straighten the object by hand")

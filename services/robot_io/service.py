@@ -8,6 +8,10 @@ sim clock:  lockstep: each command is one step of its duration (0.1 s), answered
             again unchanged, so a controller that starts later sees where things are.
 A command for another task, or one that does not decode, is not applied: it is logged and the
 service's health turns "degraded" with the reason (back to "running" at the next good command).
+
+Operator requests (`dlo robot home|reset`), each answered on ROBOT_RESPONSE: home drives the ends to the
+backend's home pose at bounded speed (velocity commands are ignored meanwhile; in sim clock it steps on
+its own); reset puts the twin's object back to its straight start at once, and a real rig refuses it.
 """
 
 from __future__ import annotations
@@ -21,11 +25,13 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, Field
 
-from schemas.keys import FEATURES_TWIN, ROBOT_COMMAND, ROBOT_STATE
-from schemas.messages import EndEffectorState, FeaturePositions, VelocityCommand
+from schemas.keys import FEATURES_TWIN, ROBOT_COMMAND, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE, ROBOT_STATE
+from schemas.messages import EndEffectorState, FeaturePositions, RobotRequest, RobotResponse, VelocityCommand
 from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
+from services.robot_io.kinematics import quat_conjugate, quat_multiply, rotvec_from_quat
+from services.robot_io.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 
 log = logging.getLogger("dlo.robot_io")
@@ -40,6 +46,28 @@ class ServiceConfig(BaseModel):
     camera: bool = Field(False, description="twin: also publish camera frames of each state on CAMERA_FRAME "
                                             "(services/vision/publisher.py)")
     camera_hz: float = Field(10.0, gt=0, le=60.0, description="camera frame rate in simulated time, Hz")
+    home_servo: PoseServo = Field(default_factory=PoseServo, description="`dlo robot home`: gain and speed bounds")
+    home_timeout_s: float = Field(60.0, gt=0, description="`dlo robot home` fails after this long of motion, s")
+    home_done_m: float = Field(0.002, gt=0, description="home is reached with every end within this, m ...")
+    home_done_rad: float = Field(0.02, gt=0, description="... and this of its home orientation, rad")
+
+
+class Homing:
+    """A `dlo robot home` under way: the pose servo toward the home pose, one step at a time."""
+
+    def __init__(self, request: RobotRequest, target: tuple[np.ndarray, np.ndarray], cfg: ServiceConfig):
+        self.request, self.cfg = request, cfg
+        self.pos, self.quat = target
+        self.moved_s = 0.0
+
+    def velocity(self, robot: Robot, state: RobotState) -> np.ndarray | None:
+        """ṙ of the next step, or None once home is reached."""
+        pos_err = np.linalg.norm(self.pos - state.ends_pos, axis=1)
+        rot_err = np.linalg.norm(rotvec_from_quat(quat_multiply(self.quat, quat_conjugate(state.ends_quat))), axis=1)
+        movable = np.array([bool(axes) for axes in robot.task.end_axes])
+        if np.all(pos_err[movable] < self.cfg.home_done_m) and np.all(rot_err[movable] < self.cfg.home_done_rad):
+            return None
+        return pose_velocity(robot.task, state.ends_pos, state.ends_quat, self.pos, self.quat, self.cfg.home_servo)
 
 
 class RobotIO:
@@ -52,12 +80,20 @@ class RobotIO:
         self.seq = 0
         self._lock = threading.Lock()
         self._newest: tuple[VelocityCommand, float] | None = None  # wall clock: command, monotonic arrival
-        self._queue: queue.Queue[VelocityCommand] = queue.Queue()  # sim clock
+        self._queue: queue.Queue[VelocityCommand | None] = queue.Queue()  # sim clock (None: a request to handle)
         self._degraded = ""
         self._last: tuple[EndEffectorState, FeaturePositions | None] | None = None
         self.state_pub = self.bus.publisher(ROBOT_STATE)
         self.features_pub = self.bus.publisher(FEATURES_TWIN)
         self.bus.subscribe(ROBOT_COMMAND, self._on_command, on_invalid=self._on_invalid)
+        self.response_pub = self.bus.publisher(ROBOT_RESPONSE)
+        self._requests: queue.Queue[tuple[str, RobotRequest]] = queue.Queue()
+        self._homing: Homing | None = None
+        for key, operation in ((ROBOT_HOME, "home"), (ROBOT_RESET, "reset")):
+            self.bus.subscribe(key, lambda r, op=operation: self._on_request(op, r),
+                               on_invalid=lambda bad, op=operation: self._respond(RobotResponse(
+                                   request_id="", operation=op, accepted=False,
+                                   reason=f"not a RobotRequest: {bad.error}"[:1000])))
         self.camera = None
         if cfg.camera:
             if robot.name != "twin":
@@ -76,6 +112,61 @@ class RobotIO:
         else:
             with self._lock:
                 self._newest = (cmd, time.monotonic())
+
+    def _on_request(self, operation: str, request: RobotRequest) -> None:
+        self._requests.put((operation, request))
+        if self.cfg.clock == "sim":
+            self._queue.put(None)  # wakes the lockstep loop, which handles requests between steps
+
+    def _respond(self, response: RobotResponse) -> None:
+        (log.info if response.accepted else log.warning)("%s %r: %s", response.operation, response.request_id,
+                                                        response.reason or ("done" if response.done else "accepted"))
+        self.response_pub.put(response)
+
+    def _handle_requests(self) -> None:
+        """Operator requests received since the last step (the loop's thread: the robot is not stepping)."""
+        while True:
+            try:
+                operation, request = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            answer = dict(request_id=request.request_id, operation=operation)
+            if operation == "reset":
+                try:
+                    state = self.robot.reset_object()
+                except NotImplementedError as e:
+                    self._respond(RobotResponse(**answer, accepted=False, reason=str(e)[:1000]))
+                    continue
+                self._homing = None
+                self.publish(state, None, None)
+                self._respond(RobotResponse(**answer, accepted=True, done=True, reason="the object is back at its start"))
+                continue
+            try:
+                target = self.robot.home_pose()
+            except ValueError as e:
+                self._respond(RobotResponse(**answer, accepted=False, reason=str(e)[:1000]))
+                continue
+            self._homing = Homing(request, target, self.cfg)
+            self._respond(RobotResponse(**answer, accepted=True, reason="driving the ends home; commands are ignored "
+                                                                          "until they are there"))
+
+    def _home_step(self, duration_s: float) -> None:
+        """One step toward home (the homing under way), or its end."""
+        homing = self._homing
+        answer = dict(request_id=homing.request.request_id, operation="home", accepted=True)
+        r_dot = homing.velocity(self.robot, self.robot.get_state())
+        if r_dot is None or homing.moved_s >= self.cfg.home_timeout_s:
+            self._homing = None
+            with self._lock:
+                self._newest = None  # a command from before the end of homing is not applied
+        if r_dot is None:
+            self._respond(RobotResponse(**answer, done=True, reason=f"home reached after {homing.moved_s:.1f} s"))
+        elif homing.moved_s >= self.cfg.home_timeout_s:
+            self._respond(RobotResponse(**answer, done=False, reason=f"home not reached within "
+                                                                      f"{self.cfg.home_timeout_s:g} s of motion"))
+        else:
+            homing.moved_s += duration_s
+            self.apply(r_dot, duration_s, None)
 
     def _on_invalid(self, bad: Invalid) -> None:
         self._degrade(f"invalid command on {bad.key}: {bad.error}: not applied")
@@ -131,9 +222,12 @@ class RobotIO:
         period, stop = self.cfg.period_s, self.svc.stop
         next_tick = time.monotonic()
         while not stop.is_set():
+            self._handle_requests()
             with self._lock:
                 newest = self._newest
-            if newest is not None and time.monotonic() - newest[1] <= self.cfg.deadman_s:
+            if self._homing is not None:
+                self._home_step(period)
+            elif newest is not None and time.monotonic() - newest[1] <= self.cfg.deadman_s:
                 self.apply(np.asarray(newest[0].r_dot, dtype=float), period, newest[0].seq)
             else:
                 self.apply(np.zeros(self.task.n), period, None)
@@ -147,6 +241,11 @@ class RobotIO:
     def _run_sim(self) -> None:
         stop = self.svc.stop
         while not stop.is_set():
+            self._handle_requests()
+            if self._homing is not None:  # on its own, as fast as it goes; commands meanwhile are dropped
+                self._home_step(0.1)
+                self._drop_commands("robot_io is driving the ends home")
+                continue
             try:
                 cmd = self._queue.get(timeout=self.cfg.idle_republish_s)
             except queue.Empty:
@@ -155,7 +254,17 @@ class RobotIO:
                     if self.camera is not None:
                         self.camera.republish()
                 continue
-            self.apply(np.asarray(cmd.r_dot, dtype=float), cmd.duration_s, cmd.seq)
+            if cmd is not None:
+                self.apply(np.asarray(cmd.r_dot, dtype=float), cmd.duration_s, cmd.seq)
+
+    def _drop_commands(self, why: str) -> None:
+        while True:
+            try:
+                cmd = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            if cmd is not None:
+                log.warning("command %d not applied: %s", cmd.seq, why)
 
 
 def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threading.Event | None = None) -> None:

@@ -78,6 +78,17 @@ class TwinRobot(Robot):
         cx, cy = cfg.placement.center_x_m, cfg.placement.center_y_m
         return np.array([[cx - half, cy, z], [cx + half, cy, z]]), np.array([[0, 0, 0, 1.0], [0, 0, 0, 1.0]])
 
+    def home_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The straight start's pose, with the ends as far apart as the safety layer lets them be driven."""
+        pos, quat = self.start_pose()
+        mid, half = pos.mean(axis=0), (pos[1] - pos[0]) / 2
+        span = float(np.linalg.norm(pos[1] - pos[0]))
+        scale = min(1.0, self.limits.max_separation_m / span)
+        return np.array([mid - scale * half, mid + scale * half]), quat
+
+    def reset_object(self) -> RobotState:
+        return self.reset()
+
     def reset(self) -> RobotState:
         """Rebuild the world with the object straight between the grippers (fresh and deterministic)."""
         if self.client is None:

@@ -306,6 +306,13 @@ class UR5Robot(Robot):
                 arm.tcp_pose, arm.base_from_table, self.config.tcp_from_end_rotvec)
         return ends_pos, ends_quat
 
+    def home_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        if cfg.home_ends_pos_m is None:
+            raise ValueError("no home pose in the UR5 config: set home_ends_pos_m (table frame, m) in --config")
+        quat = cfg.home_ends_quat_xyzw or [[0.0, 0.0, 0.0, 1.0]] * 2
+        return np.asarray(cfg.home_ends_pos_m, dtype=float), np.asarray(quat, dtype=float)
+
     def get_state(self) -> RobotState:
         with self._lock:
             for arm in self._arms:

@@ -12,6 +12,7 @@ import numpy as np
 import zenoh
 
 from schemas.keys import ROBOT_CLEAR
+from services.robot_io.requests_cli import home, reset
 from schemas.messages import ClearFault, RobotFault
 from services.bus import Bus, Invalid
 from services.options import bus_options
@@ -50,7 +51,8 @@ POINTS = (("origin", "the table ORIGIN"), ("x_axis", "a point on the table's +x 
 
 @click.group()
 def robot():
-    """The real arms (UR5 over RTDE): record the table frame, clear a latched fault.
+    """The rig: drive it home, reset the twin's object; the real arms (UR5 over RTDE): record the table
+    frame, clear a latched fault.
 
     \b
     Commissioning a rig, step by step:
@@ -59,6 +61,7 @@ def robot():
       dlo robot-io --backend ur5 --task real2d --table-frame table.json --dry-run   shadow: logs speedL, twin moves
       dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json
       dlo robot clear                                        after a stop, once its cause is gone
+      dlo robot home                                         between goals: the ends back to the home pose
     Two arms (tasks 2d, 3d): record each with --arm 0 / --arm 1 into the same table.json.
     """
 
@@ -193,3 +196,7 @@ def clear(bus_config, unlock: bool, operator: str, wait_s: float):
         click.echo(f"still latched: {reply.fault}\n  {reply.detail}", err=True)
         raise SystemExit(1)
     click.echo(reply.detail or "cleared")
+
+
+robot.add_command(home)
+robot.add_command(reset)

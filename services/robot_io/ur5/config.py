@@ -93,6 +93,11 @@ class UR5Config(BaseModel):
     twin: TwinConfig | None = Field(None, description="dry run: the twin that plays the object (None: the task's default)")
     limits: SafetyLimits = Field(default_factory=real_rig_limits, description="speed, workspace (table frame) and "
                                  "separation limits; set max_separation_m to 0.92 × the object's length")
+    home_ends_pos_m: list[Vec3] | None = Field(None, min_length=2, max_length=2,
+                                               description="`dlo robot home`: end 0 and end 1 positions, table frame, m "
+                                                           "(a fixed end: its clamp position); None: no home")
+    home_ends_quat_xyzw: list[Quat] | None = Field(None, min_length=2, max_length=2,
+                                                   description="their orientations, table frame (None: level, along +x)")
     tcp_from_end_rotvec: Vec3 = Field(default_factory=lambda: [math.pi, 0.0, 0.0],
                                       description="R_tcp_end as a rotation vector, rad: turns the TCP frame into the end frame")
     max_linear_acc_m_s2: Annotated[float, Field(gt=0, le=5.0)] = Field(0.5, description="per-axis linear acceleration limit, m/s²")
