@@ -17,10 +17,14 @@ for task in "$@"; do
   [ -f results/goals-$task.json ] || .venv/bin/dlo goals make --task $task --dlo test --count 100 --seed 1 --out results/goals-$task.json
   for method in ours ours-offline wls replay; do
     extra=""
-    [ $method = ours ] && extra="--max-step-gain 0.1"
+    # the runs before the branch crossing and the stuck recovery (services/controller/crossing.py, stuck.py)
+    [ $method != replay ] && extra="--no-crossing --no-recovery"
+    [ $method = ours ] && extra="$extra --max-step-gain 0.1"
     [ $method = ours ] && [ $task != 3d ] && extra="$extra --online-below-m 0.1"
     [ $method = ours ] && [ $task = 3d ] && extra="$extra --eta2 200"
     [ $task = 3d ] && [ $method != replay ] && extra="$extra --damping 0.02"
+    # 2D ours was run again with them on (the defaults now): 100/100 as before, one goal rescued by a recovery
+    [ $task = 2d ] && [ $method = ours ] && extra=""
     .venv/bin/dlo eval --task $task --method $method --goals results/goals-$task.json --workers 2 --quiet $extra \
       --out results/control-$task-$method
   done

@@ -165,7 +165,7 @@ def test_deadman_stops_an_arm_left_without_commands(rigs):
     sent = arm.times("speedL")[-1]
     assert wait_until(lambda: arm.count("speedStop") > 1)  # connect sent the first one
     waited = arm.times("speedStop")[-1] - sent
-    assert robot.config.deadman_s <= waited < robot.config.deadman_s + 0.25
+    assert robot.config.deadman_s - 0.005 <= waited < robot.config.deadman_s + 0.25  # the fake stamps speedL after the backend
     assert np.all(arm.velocity == 0.0) and robot.fault == ""
     assert robot.send_action(np.array([0.02, 0.0, 0.0])).r_dot[0] == pytest.approx(0.02)  # not a fault
 

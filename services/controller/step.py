@@ -113,12 +113,12 @@ class GoalStepper:
         self.start_target: ChordPose | None = None
         if cfg.start.enabled and self.planar:
             self.start_target = goal_chord_pose(goal.desired, goal.targets, self.m, cfg.start.max_end_angle_rad)
-        whole = self.planar and list(goal.targets) == list(range(self.m))
-        self.goal_side = side_of_chord(goal.desired, 1.0, 0.0) if whole else 0  # sign only; its size below
+        self.whole = list(goal.targets) == list(range(self.m))  # a shape of every feature, not a few points
+        self.goal_side = 0  # the side of its chord the goal bulges to (planar, whole shapes), known at the first tick
         self.stage = ""
         self.stage_reason = ""
         self.stage_since_s: float | None = None
-        self.manoeuvre: list[ChordPose] = []
+        self.manoeuvre: list[tuple[ChordPose, bool]] = []  # chord poses to go through, and whether to unwind loops
         self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None
         self.track_times_s: list[float] = []
         self.track_errors_m: list[float] = []
@@ -178,9 +178,10 @@ class GoalStepper:
 
     def _begin(self, sample: Sample, elapsed_s: float) -> None:
         """The first stage, from the goal's shape and the one the object is in."""
+        if self.planar and self.whole:
+            self.goal_side = self._side(self.goal.desired, sample)
         if self.planar and self.cfg.crossing.enabled:
-            goal_side = self._side(self.goal.desired, sample) if self.goal_side else 0
-            self.goal_side = goal_side
+            goal_side = self.goal_side
             if goal_side and self._side(sample.positions, sample) == -goal_side:
                 self._plan_manoeuvre("crossing", sample, elapsed_s,
                                      f"the object bulges to the {_SIDES[-goal_side]} of its chord, the goal to the "
@@ -189,9 +190,9 @@ class GoalStepper:
         self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
 
     def _plan_manoeuvre(self, stage: str, sample: Sample, elapsed_s: float, reason: str) -> None:
-        self.manoeuvre = crossing_targets(self.goal_side, self._length(sample), self.cfg.crossing)
-        if not self.goal_side:
-            self.manoeuvre = self.manoeuvre[:1]  # no side to snap to: straighten, then the start phase decides
+        stretch, flip = crossing_targets(self.goal_side, self._length(sample), self.cfg.crossing)
+        # no side to snap to: straighten, then the start phase decides
+        self.manoeuvre = [(stretch, True), (flip, False)] if self.goal_side else [(stretch, True)]
         self._enter(stage, elapsed_s, reason)
 
     def _manoeuvre(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
@@ -200,8 +201,8 @@ class GoalStepper:
         flipped = self.goal_side and len(self.manoeuvre) == 1 and self._side(sample.positions, sample) == self.goal_side
         timed_out = elapsed_s - self.stage_since_s >= cfg.max_duration_s - 1e-9
         while self.manoeuvre and not (flipped or timed_out):
-            target = self.manoeuvre[0]
-            turning = turning_rad(sample.ends_pos, sample.ends_quat, sample.positions) if target.angle0_rad == 0 else None
+            target, unwind = self.manoeuvre[0]
+            turning = turning_rad(sample.ends_pos, sample.ends_quat, sample.positions) if unwind else None
             r_dot = start_velocity(self.task, sample.ends_pos, sample.ends_quat, target, self.cfg.start, turning)
             if r_dot is not None:
                 return np.clip(r_dot, -self.bounds, self.bounds)
@@ -223,8 +224,7 @@ class GoalStepper:
         self.track_times_s.append(elapsed_s)
         self.track_errors_m.append(task_error_norm(self.task_error(sample)))
         stuck = self.cfg.stuck
-        whole = list(self.goal.targets) == list(range(self.m))
-        if self.recoveries < stuck.max_recoveries and (self.planar or whole):
+        if self.recoveries < stuck.max_recoveries and (self.planar or self.whole):
             why = stuck_reason(self.track_times_s, self.track_errors_m, self.goal.tolerance_m, stuck)
             if why:
                 self.recoveries += 1
