@@ -96,8 +96,8 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
 @click.option("--dlo-seed", type=int, default=None, help="a random object drawn with this seed instead")
 @click.option("--frames", type=click.IntRange(1, 100_000), default=50, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="motion, lighting and noise draws")
-@click.option("--progress/--no-progress", default=True, show_default=True)
-def check(task, dlo_name, dlo_seed, frames, seed, progress):
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def check(task, dlo_name, dlo_seed, frames, seed, quiet):
     """Render random shapes of the twin, run the detector on every frame (through the bus encoding) and
     print one JSON line: frames, valid_frames, mean/p95/max error (mm) against the ground truth,
     ms_per_frame (detection + back-projection + ordering), render and codec ms, invalid reasons.
@@ -109,7 +109,7 @@ def check(task, dlo_name, dlo_seed, frames, seed, progress):
     from services.vision.check import run_check
 
     try:
-        result = run_check(task, dlo_name, dlo_seed, frames, seed, progress=progress)
+        result = run_check(task, dlo_name, dlo_seed, frames, seed, progress=not quiet)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
     click.echo(json.dumps(result))
