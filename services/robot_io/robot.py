@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from pydantic import BaseModel
@@ -55,6 +56,15 @@ class Robot(abc.ABC):
 
     @abc.abstractmethod
     def get_state(self) -> RobotState: ...
+
+    @property
+    def fault(self) -> str:
+        """The latched fault ('' when none): nothing moves until it is cleared."""
+        return ""
+
+    def on_fault(self, listener: Callable[[str], None]) -> None:
+        """Call `listener(fault)` when a fault latches and `listener("")` when it is cleared (a backend
+        that never faults, like the twin, never calls it)."""
 
     @abc.abstractmethod
     def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:

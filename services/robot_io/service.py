@@ -6,8 +6,9 @@ sim clock:  lockstep: each command is one step of its duration (0.1 s), answered
             command_seq = that command's seq and one features message with the same step. At start, and
             every 0.5 s of wall time without commands, the latest state and features are published
             again unchanged, so a controller that starts later sees where things are.
-A command for another task, or one that does not decode, is not applied: it is logged and the
-service's health turns "degraded" with the reason (back to "running" at the next good command).
+A command for another task, one that does not decode, or one the command gate refuses (stale, out of
+order, during a fault, of a goal a fault interrupted: services/robot_io/command_gate.py) is not applied: it is
+logged and the service's health turns "degraded" with the reason (back to "running" at the next good command).
 
 Operator requests (`dlo robot home|reset`), each answered on ROBOT_RESPONSE: home drives the ends to the
 backend's home pose at bounded speed (velocity commands are ignored meanwhile; in sim clock it steps on
@@ -30,6 +31,7 @@ from schemas.messages import EndEffectorState, FeaturePositions, RobotRequest, R
 from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
+from services.robot_io.command_gate import CommandGate
 from services.robot_io.kinematics import quat_conjugate, quat_multiply, rotvec_from_quat
 from services.robot_io.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
@@ -82,6 +84,8 @@ class RobotIO:
         self._newest: tuple[VelocityCommand, float] | None = None  # wall clock: command, monotonic arrival
         self._queue: queue.Queue[VelocityCommand | None] = queue.Queue()  # sim clock (None: a request to handle)
         self._degraded = ""
+        self.gate = CommandGate(cfg.deadman_s if cfg.clock == "wall" else None)
+        robot.on_fault(self._on_fault)
         self._last: tuple[EndEffectorState, FeaturePositions | None] | None = None
         self.state_pub = self.bus.publisher(ROBOT_STATE)
         self.features_pub = self.bus.publisher(FEATURES_TWIN)
@@ -106,6 +110,12 @@ class RobotIO:
     def _on_command(self, cmd: VelocityCommand) -> None:
         if cmd.task != self.task.name:
             self._degrade(f"command {cmd.seq} is for task {cmd.task}, this robot runs {self.task.name}: not applied")
+            return
+        with self._lock:
+            why = self.gate.check(cmd, time.time_ns(), self.robot.fault)
+        if why:
+            if why != self._degraded:  # a latched fault refuses every command: say so once
+                self._degrade(why)
             return
         if self.cfg.clock == "sim":
             self._queue.put(cmd)
@@ -167,6 +177,12 @@ class RobotIO:
         else:
             homing.moved_s += duration_s
             self.apply(r_dot, duration_s, None)
+
+    def _on_fault(self, fault: str) -> None:
+        if fault:  # latched, maybe between two commands: the running goal must not resume once it is cleared
+            with self._lock:
+                self.gate.interrupt()
+                self._newest = None
 
     def _on_invalid(self, bad: Invalid) -> None:
         self._degrade(f"invalid command on {bad.key}: {bad.error}: not applied")
