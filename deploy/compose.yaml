@@ -14,34 +14,50 @@
 #   DLO_RECORD_DIR  where the recorder writes MCAP files   DLO_RUN_DIR      the stack's own state (estimator weights)
 #   DLO_FEATURES    twin (ground truth) | vision           DLO_CAMERA_FLAG  --no-camera | --camera (robot_io frames)
 #
+#   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): every service then loads
+#                   DLO_CREDENTIALS/<DLO_ROLE>/zenoh.json5 (TLS, its role's password) and is a client of the router
+#   DLO_INSECURE    1: let the router listen off loopback without TLS and authentication
+#   DLO_PUBLISH     host address Docker publishes the router's port on (default 127.0.0.1, this host only)
+#
+# The secure variant (TLS, a password per role, the router's access control; make the credentials first with
+# `dlo credentials make --dir /srv/dlo/credentials --connect tls/router:7447 --host router --host HOST`):
+#   DLO_CREDENTIALS=/srv/dlo/credentials DLO_CONNECT=tls/router:7447 DLO_LISTEN=tls/0.0.0.0:7447 DLO_PUBLISH=0.0.0.0 \
+#     docker compose -f deploy/compose.yaml up --build
+# The plain variant, for containers on one host: DLO_INSECURE=1 docker compose -f deploy/compose.yaml up --build
+#
 # x-dlo (read by `dlo up`, ignored by Docker): how a local process is supervised.
 #   ready:      port (the router: its TCP port accepts) | alive (its liveliness token dlo/<rig>/alive/<token>)
 #   token:      liveliness token name, when it differs from the service name
 #   on_failure: restart (up to max_restarts times within restart_window_s, then the stack stops) | stop (the stack stops)
 name: dlo
 
+x-dlo-env: &dlo-env
+  DLO_CONNECT: ${DLO_CONNECT:-tcp/router:7447}
+  DLO_RIG: ${DLO_RIG:-sim}
+  DLO_CREDENTIALS: ${DLO_CREDENTIALS:-}
+
 x-dlo-image: &dlo-image
   image: dlo:latest
   build:
     context: ..
     dockerfile: deploy/Dockerfile
-  environment:
-    DLO_CONNECT: ${DLO_CONNECT:-tcp/router:7447}
-    DLO_RIG: ${DLO_RIG:-sim}
+  volumes: ["${DLO_CREDENTIALS:-/dev/null}:${DLO_CREDENTIALS:-/dev/null}:ro"]
   stop_grace_period: 5s
 
 services:
   router:
     <<: *dlo-image
     command: ["dlo", "router", "--listen", "${DLO_LISTEN:-tcp/0.0.0.0:7447}"]
-    ports: ["7447:7447"]
+    environment: {<<: *dlo-env, DLO_ROLE: router, DLO_INSECURE: "${DLO_INSECURE:-}"}
+    ports: ["${DLO_PUBLISH:-127.0.0.1}:7447:7447"]
     restart: "no"
     x-dlo: {ready: port, on_failure: stop}
 
   recorder:
     <<: *dlo-image
+    environment: {<<: *dlo-env, DLO_ROLE: recorder}
     command: ["dlo", "record", "--out", "${DLO_RECORD_DIR:-/data/recordings}"]
-    volumes: ["../recordings:/data/recordings"]
+    volumes: ["../recordings:/data/recordings", "${DLO_CREDENTIALS:-/dev/null}:${DLO_CREDENTIALS:-/dev/null}:ro"]
     depends_on: [router]
     restart: on-failure:3
     stop_grace_period: 10s
@@ -49,6 +65,7 @@ services:
 
   robot_io:
     <<: *dlo-image
+    environment: {<<: *dlo-env, DLO_ROLE: robot_io}
     command: ["dlo", "robot-io", "--backend", "twin", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
               "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}"]
     depends_on: [router, recorder]
@@ -59,6 +76,7 @@ services:
   # step, valid or not: the controller waits for the features of the step it is at.
   vision:
     <<: *dlo-image
+    environment: {<<: *dlo-env, DLO_ROLE: vision}
     command: ["dlo", "vision", "--source", "bus", "--task", "${DLO_TASK:-2d}"]
     profiles: [vision]
     depends_on: [router, recorder]
@@ -67,6 +85,7 @@ services:
 
   estimator:
     <<: *dlo-image
+    environment: {<<: *dlo-env, DLO_ROLE: estimator}
     command: ["dlo", "estimator", "--task", "${DLO_TASK:-2d}", "--state-file", "${DLO_RUN_DIR:-/data/state}/estimator-${DLO_TASK:-2d}.npz"]
     depends_on: [router, recorder]
     restart: on-failure:3
@@ -74,6 +93,7 @@ services:
 
   controller:
     <<: *dlo-image
+    environment: {<<: *dlo-env, DLO_ROLE: controller}
     command: ["dlo", "controller", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
               "--dlo", "${DLO_DLO:-test}", "--features", "${DLO_FEATURES:-twin}"]
     depends_on: [router, recorder, robot_io, estimator]

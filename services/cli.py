@@ -10,6 +10,7 @@ import click
 # name → "module:attribute" of a click command or group
 COMMANDS: dict[str, str] = {
     "router": "services.bus.router:router",
+    "credentials": "services.bus.credentials_cli:credentials",
     "record": "services.recorder.cli:record",
     "schemas": "services.schemas_cli:schemas",
     "robot-io": "services.robot_io.cli:robot_io",

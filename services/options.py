@@ -7,7 +7,13 @@ from pathlib import Path
 
 import click
 
-from services.bus.config import DEFAULT_CONNECT, BusConfig
+from services.bus.config import DEFAULT_CONNECT, BusConfig, stack_role_file
+
+
+def given(name: str) -> bool:
+    """Whether option `name` of the running command came from the command line or its environment variable."""
+    source = click.get_current_context().get_parameter_source(name)
+    return source not in (None, click.core.ParameterSource.DEFAULT)
 
 
 def bus_options(func=None, *, default_mode: str = "peer"):
@@ -28,11 +34,17 @@ def bus_options(func=None, *, default_mode: str = "peer"):
                   help=f"[default: {default_mode}, or the --bus-config file's] peer: talk directly to other services once the router introduced them; "
                        "client: route everything through the router (needed when it enforces access control).")
     @click.option("--bus-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-                  help="JSON file with BusConfig fields (see deploy/bus/); command-line flags win.")
+                  help="JSON file with BusConfig fields (see deploy/bus/), or a secure stack's "
+                       "credentials/<role>/zenoh.json5; command-line flags win.")
     @functools.wraps(func)
     def wrapper(*args, connect, rig, mode, bus_config, **kwargs):
+        bus_config = bus_config or stack_role_file()
         if bus_config is not None:
-            cfg = BusConfig.from_file(bus_config, connect=[connect], rig=rig, mode=mode)
+            try:
+                cfg = BusConfig.from_file(bus_config, connect=[connect] if given("connect") else None, rig=rig,
+                                          mode=mode)
+            except Exception as e:  # noqa: BLE001 - a bad file is a usage error, whatever Zenoh raises
+                raise click.BadParameter(str(e), param_hint="--bus-config") from None
         else:
             cfg = BusConfig(connect=[connect], rig=rig, mode=mode or default_mode)
         return func(*args, bus_config=cfg, **kwargs)

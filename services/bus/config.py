@@ -8,11 +8,24 @@ from pathlib import Path
 from typing import Literal
 
 import zenoh
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from schemas.keys import DEFAULT_RIG
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+SECURE_CONFIG_NAME = "zenoh.json5"
+
+
+def role_config_file(credentials: Path, role: str) -> Path:
+    """The complete Zenoh configuration of `role` in a secure stack's credentials folder."""
+    return Path(credentials) / role / SECURE_CONFIG_NAME
+
+
+def stack_role_file() -> Path | None:
+    """In a secure stack the launcher sets DLO_CREDENTIALS (the folder) and DLO_ROLE (this process's role):
+    the role's configuration file then; None outside one."""
+    credentials, role = os.environ.get("DLO_CREDENTIALS"), os.environ.get("DLO_ROLE")
+    return role_config_file(Path(credentials), role) if credentials and role else None
 
 
 def connect_from_env() -> str:
@@ -21,7 +34,10 @@ def connect_from_env() -> str:
 
 class BusConfig(BaseModel):
     """A Zenoh session. Peers connect to the host's router and then talk directly; `client` routes
-    everything through the router (use it when the router enforces access control)."""
+    everything through the router (use it when the router enforces access control).
+
+    With `zenoh_file` (a role's zenoh.json5 of a secure stack) the session is that file: its mode, TLS and
+    credentials; only the endpoints (`connect`, a router's `listen`) and `rig` are taken from here."""
 
     mode: Literal["peer", "client", "router"] = "peer"
     connect: list[str] = Field(default_factory=lambda: [connect_from_env()], description="endpoints to connect to")
@@ -31,8 +47,23 @@ class BusConfig(BaseModel):
     connect_timeout_ms: int = Field(3000, ge=0, description="how long a client waits for the router at open, ms")
     rig: str = Field(DEFAULT_RIG, pattern=r"^[A-Za-z0-9_\-]+$", description="the dlo/<rig>/… namespace")
     extra_json5: dict = Field(default_factory=dict, description="further Zenoh settings, key path → JSON value")
+    zenoh_file: Path | None = Field(None, description="a complete Zenoh configuration file the session is made from")
+
+    @model_validator(mode="after")
+    def _secured_nodes_are_clients(self) -> "BusConfig":
+        if self.zenoh_file is not None and self.mode == "peer":
+            raise ValueError("a secured bus runs every node in client mode (peers would bypass the router's "
+                             "access control): drop --mode peer")
+        return self
 
     def zenoh_config(self) -> zenoh.Config:
+        if self.zenoh_file is not None:
+            cfg = zenoh.Config.from_file(str(self.zenoh_file))
+            for path, value in (("connect/endpoints", self.connect if self.mode != "router" else None),
+                                ("listen/endpoints", self.listen or None)):
+                if value:
+                    cfg.insert_json5(path, json.dumps(value))
+            return cfg
         cfg = zenoh.Config()
         cfg.insert_json5("mode", json.dumps(self.mode))
         connect = [] if self.mode == "router" else self.connect
@@ -50,6 +81,17 @@ class BusConfig(BaseModel):
 
     @classmethod
     def from_file(cls, path: Path, **overrides) -> "BusConfig":
-        data = json.loads(Path(path).read_text())
+        """A JSON file of these fields, or (named *.json5) a complete Zenoh configuration; `overrides` win."""
+        if str(path).endswith(".json5"):
+            zcfg = zenoh.Config.from_file(str(path))
+            mode = json.loads(zcfg.get_json("mode")) or "peer"
+            listen = json.loads(zcfg.get_json("listen/endpoints"))
+            if isinstance(listen, dict):  # Zenoh's default: per mode
+                listen = listen.get(mode, [])
+            data = {"zenoh_file": Path(path), "mode": mode,
+                    "connect": json.loads(zcfg.get_json("connect/endpoints")) or [connect_from_env()],
+                    "listen": listen if mode == "router" else []}
+        else:
+            data = json.loads(Path(path).read_text())
         data.update({k: v for k, v in overrides.items() if v is not None})
         return cls.model_validate(data)

@@ -17,8 +17,8 @@ import click
 from schemas.keys import DEFAULT_RIG
 from services.bus import BusConfig
 from services.launcher.compose import DEFAULT_COMPOSE
-from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, start_detached,
-                                    stop_stack)
+from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, security_variables,
+                                    start_detached, stop_stack)
 from services.launcher.supervisor import ROOT, Supervisor
 from services.options import bus_options
 
@@ -52,11 +52,16 @@ def print_state(state: dict) -> None:
               show_default=True, help="Where the recorder writes its MCAP files.")
 @click.option("--foreground", is_flag=True, help="Supervise from this terminal until Ctrl-C (default: in the background).")
 @click.option("--timeout-s", type=float, default=120.0, show_default=True, help="How long the stack may take to come up, s.")
+@click.option("--secure", is_flag=True,
+              help="TLS, a password per role and the router's access control (needs --connect tls/HOST:PORT); "
+                   "credentials are made on first use under RUN_DIR/credentials/.")
+@click.option("--insecure", is_flag=True, help="Let the router listen off loopback without TLS and authentication.")
 @vision_option
 @compose_option
 @run_dir_option
 @bus_options
-def up(task, clock, dlo_name, record_dir, foreground, timeout_s, vision, compose_path, run_dir, bus_config: BusConfig):
+def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, vision, compose_path, run_dir,
+       bus_config: BusConfig):
     """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with --vision).
 
     The services and their order, readiness and restart policy come from deploy/compose.yaml (the same
@@ -69,11 +74,18 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, vision, compose
       dlo up --task 2d --clock sim --record-dir runs/a
       dlo up --task 2d --vision                        the controller follows the camera, not ground truth
       dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
+      dlo up --secure --connect tls/10.0.0.5:7447      TLS, passwords and access control per role
       dlo down                                         (with the same --connect)
     """
     run_dir = _run_dir(run_dir, bus_config)
-    plan = make_plan(compose_path, bus_config.connect[0], bus_config.rig, run_dir, record_dir,
-                     task=task, clock=clock, dlo=dlo_name, **features_variables(vision))
+    endpoint = bus_config.connect[0]
+    try:
+        security = security_variables(endpoint, run_dir, secure, insecure)
+    except StackError as e:
+        click.echo(str(e), err=True)
+        sys.exit(2)
+    plan = make_plan(compose_path, endpoint, bus_config.rig, run_dir, record_dir,
+                     task=task, clock=clock, dlo=dlo_name, **features_variables(vision), **security)
     if foreground:
         stop = threading.Event()
         for s in (signal.SIGINT, signal.SIGTERM):
@@ -89,6 +101,9 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, vision, compose
         click.echo(str(e), err=True)
         sys.exit(1)
     print_state(state)
+    if secure:
+        click.echo(f"  secure: each role's Zenoh configuration in {run_dir / 'credentials'}/<role>/zenoh.json5 "
+                   f"(operator tools: --bus-config {run_dir / 'credentials' / 'operator' / 'zenoh.json5'})")
     connect = "" if bus_config.connect[0] == "tcp/127.0.0.1:7447" else f" --connect {bus_config.connect[0]}"
     click.echo(f"stop it with: dlo down{connect}")
 

@@ -32,6 +32,24 @@ def features_variables(vision: bool) -> dict[str, str]:
     return {"profiles": "", "features": "twin", "camera_flag": "--no-camera"}
 
 
+def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: bool) -> dict[str, str]:
+    """What deploy/compose.yaml needs for a secure stack (DLO_CREDENTIALS, made on first use under
+    RUN_DIR/credentials) or for a router allowed off loopback unsecured (DLO_INSECURE); StackError when the
+    endpoint cannot be secured."""
+    if not secure:
+        return {"insecure": "1"} if insecure else {}
+    if insecure:
+        raise StackError("--secure and --insecure exclude each other")
+    if not endpoint.startswith("tls/"):
+        raise StackError(f"--secure needs a TLS endpoint: --connect tls/HOST:PORT (not {endpoint})")
+    from services.bus.credentials import ensure_credentials  # cryptography: only secure stacks import it
+
+    host, _ = host_port(endpoint)
+    credentials = Path(run_dir).resolve() / "credentials"
+    ensure_credentials(credentials, endpoint, sorted({host, "localhost", "127.0.0.1"}))
+    return {"credentials": str(credentials)}
+
+
 def make_plan(compose: Path, endpoint: str, rig: str, run_dir: Path, record_dir: Path, profiles: str = "",
               **variables: str) -> StackPlan:
     """The plan of a stack; `variables` (task, clock, dlo, …) become DLO_<NAME> for the compose file, and

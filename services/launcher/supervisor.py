@@ -28,7 +28,7 @@ import zenoh
 from pydantic import BaseModel, Field
 
 from schemas.keys import alive_key
-from services.bus.config import BusConfig
+from services.bus.config import BusConfig, role_config_file
 from services.launcher.compose import ServicePlan, load_plan
 
 log = logging.getLogger("dlo.launcher")
@@ -168,7 +168,12 @@ class Supervisor:
         if kind == "port":
             return port_open(*host_port(self.plan.endpoint))
         if self._session is None:
-            cfg = BusConfig(connect=[self.plan.endpoint], rig=self.plan.rig)
+            credentials = self.plan.variables.get("DLO_CREDENTIALS")
+            if credentials:  # a secure stack: it watches with the viewer's rights
+                cfg = BusConfig.from_file(role_config_file(Path(credentials), "viewer"), connect=[self.plan.endpoint],
+                                          rig=self.plan.rig)
+            else:
+                cfg = BusConfig(connect=[self.plan.endpoint], rig=self.plan.rig)
             self._session = zenoh.open(cfg.zenoh_config())
         replies = self._session.liveliness().get(alive_key(r.plan.token, self.plan.rig), timeout=0.5)
         return any(reply.ok is not None for reply in replies)

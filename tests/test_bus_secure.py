@@ -1,0 +1,246 @@
+"""The secure bus, door by door, tried by raw Zenoh clients against a TLS router with passwords and access control:
+nobody without credentials gets in, and only the controller moves the robot (robot_io, the twin, is real)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+import subprocess
+import threading
+
+import pytest
+import zenoh
+
+import ur5_fake
+from conftest import dlo_process, stop_process, wait_until
+from schemas import keys
+from schemas.messages import EndEffectorState, GoalResponse, GoalShape, VelocityCommand
+from schemas.tasks import task_spec
+from secure_bus import flush, open_raw, secure_router
+from services.bus import Bus, BusConfig
+from services.bus.acl import ROLES
+from services.bus.exposure import exposure_refusal
+from services.robot_io.service import ServiceConfig, serve
+from services.robot_io.ur5.backend import UR5Robot
+from services.robot_io.ur5.config import ArmFrame, FixedEnd, TableFile, UR5Config
+
+FAST = [0.05, 0.0, 0.3, -0.05, 0.0, 0.0]
+"""A command that visibly moves the twin's ends (m/s, rad/s)."""
+
+
+class Watch:
+    """What the robot says (states) and the controller answers (goal responses), seen by the viewer."""
+
+    def __init__(self, bus: Bus):
+        self.lock = threading.Lock()
+        self.states: list[EndEffectorState] = []
+        self.responses: list[GoalResponse] = []
+        bus.subscribe(keys.ROBOT_STATE, self._add(self.states))
+        bus.subscribe(keys.GOAL_RESPONSE, self._add(self.responses))
+
+    def _add(self, into):
+        def add(msg):
+            with self.lock:
+                into.append(msg)
+        return add
+
+    def steps(self) -> int:
+        with self.lock:
+            return max((s.step for s in self.states), default=-1)
+
+    def commanded(self, seq: int) -> list[EndEffectorState]:
+        with self.lock:
+            return [s for s in self.states if s.command_seq == seq]
+
+    def answered(self, goal_id: str) -> list[GoalResponse]:
+        with self.lock:
+            return [r for r in self.responses if r.goal_id == goal_id]
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    """Router, robot_io (twin, lockstep) and controller, each with its own role; the viewer watches."""
+    with contextlib.ExitStack() as stack:
+        sec = stack.enter_context(secure_router(tmp_path_factory.mktemp("credentials")))
+        services = [("robot_io", ["robot-io", "--task", "2d", "--clock", "sim"]),
+                    ("controller", ["controller", "--task", "2d", "--clock", "sim", "--dlo", "test"])]
+        for role, args in services:
+            proc = dlo_process(*args, "--bus-config", str(sec.file(role)), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+            stack.callback(stop_process, proc)
+        session = stack.enter_context(zenoh.open(BusConfig.from_file(sec.file("viewer")).zenoh_config()))
+        bus = Bus(session, "sim")
+        stack.callback(bus.undeclare_all)
+        watch = Watch(bus)
+        assert bus.wait_alive("robot_io", 30) and bus.wait_alive("controller", 30)
+        assert wait_until(lambda: watch.states, 10)
+        yield sec, watch
+
+
+def refused(config: dict) -> bool:
+    try:
+        open_raw(config).close()
+    except zenoh.ZError:
+        return True
+    return False
+
+
+def test_plain_tcp_to_the_tls_port_is_refused(stack):
+    sec, _ = stack
+    config = sec.config("controller")
+    del config["transport"]["link"]["tls"]
+    config["connect"]["endpoints"] = [f"tcp/127.0.0.1:{sec.port}"]
+    assert refused(config)
+
+
+def test_tls_without_credentials_is_refused(stack):
+    sec, _ = stack
+    config = sec.config("controller")
+    del config["transport"]["auth"]
+    assert refused(config)
+
+
+def test_a_wrong_password_is_refused(stack):
+    sec, _ = stack
+    config = sec.config("controller")
+    config["transport"]["auth"]["usrpwd"]["password"] += "x"
+    assert refused(config)
+    other = sec.config("viewer")["transport"]["auth"]["usrpwd"]["password"]
+    config["transport"]["auth"]["usrpwd"]["password"] = other  # another role's password
+    assert refused(config)
+    assert not refused(sec.config("controller"))  # the right one gets in
+
+
+def test_the_viewer_cannot_put_a_goal(stack):
+    sec, watch = stack
+    goal = GoalShape(goal_id="from-viewer", positions=[[3.0, 0.0]], targets=[0])
+    probe = GoalShape(goal_id="from-operator", positions=[[3.0, 0.0]], targets=[0])  # rejected: outside
+    before = watch.steps()
+    with open_raw(sec.config("viewer")) as viewer, open_raw(sec.config("operator")) as operator:
+        viewer.put("dlo/sim/goal", goal.to_json_bytes())
+        flush(viewer)
+        operator.put("dlo/sim/goal", probe.to_json_bytes())
+        assert wait_until(lambda: watch.answered("from-operator"), 10)  # the controller listens
+    assert not watch.answered("from-viewer") and watch.steps() == before
+
+
+@pytest.mark.parametrize("role", sorted(set(ROLES) - {"controller"}))
+def test_only_the_controller_puts_velocity_commands(stack, role):
+    sec, watch = stack
+    seq = 10_000 + sorted(ROLES).index(role)
+    before = watch.steps()
+    with open_raw(sec.config(role)) as intruder, open_raw(sec.config("controller")) as controller:
+        intruder.put("dlo/sim/robot/command", VelocityCommand(task="2d", seq=seq, goal_id=f"by-{role}",
+                                                              r_dot=FAST).to_json_bytes())
+        flush(intruder)
+        probe = VelocityCommand(task="2d", seq=seq + 100, goal_id=f"probe-{role}", r_dot=[0.0] * 6)
+        controller.put("dlo/sim/robot/command", probe.to_json_bytes())
+        assert wait_until(lambda: watch.commanded(probe.seq), 10)  # robot_io listens
+    assert not watch.commanded(seq)
+    (stepped,) = watch.commanded(probe.seq)
+    assert stepped.step == before + 1 and not any(stepped.r_dot_applied)  # only the probe's zero step
+
+
+def test_the_credentials_files_are_private_and_complete(stack):
+    sec, _ = stack
+    for role in (*ROLES, "router"):
+        mode = stat.S_IMODE(os.stat(sec.file(role)).st_mode)
+        assert mode == 0o600, (role, oct(mode))
+        zenoh.Config.from_file(str(sec.file(role)))  # a complete configuration Zenoh loads
+    for secret in ("router/router.key", "router/passwords.txt", "ca/ca.key"):
+        assert stat.S_IMODE(os.stat(sec.credentials / secret).st_mode) == 0o600
+    for role in ROLES:
+        cfg = BusConfig.from_file(sec.file(role))
+        assert cfg.mode == "client" and cfg.connect == [sec.endpoint]
+    with pytest.raises(ValueError, match="client mode"):
+        BusConfig.from_file(sec.file("viewer"), mode="peer")
+
+
+def test_secure_by_default_off_loopback():
+    assert exposure_refusal(["tcp/127.0.0.1:7447", "tcp/[::1]:7447"], authenticated=False, insecure=False) == ""
+    why = exposure_refusal(["tcp/0.0.0.0:7447"], authenticated=False, insecure=False)
+    assert "TLS" in why and "authentication" in why and "--insecure" in why
+    assert "authentication" in exposure_refusal(["tls/10.0.0.5:7447"], authenticated=False, insecure=False)
+    assert exposure_refusal(["tls/10.0.0.5:7447"], authenticated=True, insecure=False) == ""
+    assert exposure_refusal(["tcp/0.0.0.0:7447"], authenticated=False, insecure=True) == ""
+
+
+def test_the_router_says_why_it_will_not_listen_off_loopback():
+    proc = dlo_process("router", "--listen", "tcp/0.0.0.0:7447", stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True, env={"DLO_CREDENTIALS": "", "DLO_INSECURE": ""})
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "refusing to listen on tcp/0.0.0.0:7447" in err and "--insecure" in err, err
+
+
+@contextlib.contextmanager
+def ur5_robot_io(sec, rig: str):
+    """robot_io on a fake UR arm (tests/ur5_fake.py), in this process, as the robot_io role; yields the arm."""
+    arm = ur5_fake.FakeArm(f"ur-secure-{rig}")
+    table = TableFile(arms=[ArmFrame()], fixed_ends=[FixedEnd(end=1, pos_m=[0.3, 0.0, 0.02])])
+    robot = UR5Robot(UR5Config(hosts=[arm.host], table=table), task_spec("real2d"), driver=ur5_fake.fake_driver())
+    stop = threading.Event()
+    thread = threading.Thread(target=serve, args=(robot, ServiceConfig(), BusConfig.from_file(sec.file("robot_io"), rig=rig),
+                                                  stop))
+    thread.start()
+    try:
+        yield arm, robot
+    finally:
+        stop.set()
+        thread.join(20)
+        ur5_fake.ARMS.pop(arm.host, None)
+    assert not thread.is_alive()
+
+
+class Driver:
+    """Streams velocity commands of one goal at 10 Hz as the controller role, like the controller does."""
+
+    def __init__(self, session: zenoh.Session, rig: str):
+        self.session, self.key = session, f"dlo/{rig}/robot/command"
+        self.goal_id, self.seq = "", 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run)
+
+    def run(self) -> None:
+        while not self.stop.wait(0.1):
+            self.seq += 1
+            self.session.put(self.key, VelocityCommand(task="real2d", seq=self.seq, goal_id=self.goal_id,
+                                                       r_dot=[0.01, 0.0, 0.0]).to_json_bytes())
+
+
+def moving_speedl(arm, since: int = 0) -> int:
+    return sum(any(v != 0 for v in args[0]) for args in arm.args("speedL")[since:])
+
+
+def test_only_the_operator_clears_a_fault_and_clearing_does_not_resume_the_goal(stack):
+    sec, _ = stack
+    rig = "ur"
+    with contextlib.ExitStack() as es:
+        viewer = es.enter_context(zenoh.open(BusConfig.from_file(sec.file("viewer"), rig=rig).zenoh_config()))
+        bus = Bus(viewer, rig)
+        es.callback(bus.undeclare_all)
+        health = []
+        bus.subscribe(keys.HEALTH, health.append)
+        arm, robot = es.enter_context(ur5_robot_io(sec, rig))
+        assert bus.wait_alive("robot_io", 30)
+        driver = Driver(es.enter_context(open_raw(sec.config("controller"))), rig)
+        driver.goal_id = "g1"
+        driver.thread.start()
+        es.callback(driver.thread.join)
+        es.callback(driver.stop.set)
+        assert wait_until(lambda: moving_speedl(arm) > 0, 10)
+        arm.protective_stop()
+        assert wait_until(lambda: "protective stop" in robot.fault, 5)
+        arm.release_protective_stop()  # released on the pendant; still latched in robot_io until cleared
+        for role in sorted(set(ROLES) - {"operator"}):
+            with open_raw(sec.config(role)) as intruder:
+                replies = list(intruder.get(f"dlo/{rig}/robot/clear", payload=b"{}", timeout=1.0))
+            assert replies == [] and robot.fault, role
+        after_fault = len(arm.args("speedL"))
+        with open_raw(sec.config("operator")) as operator:
+            replies = list(operator.get(f"dlo/{rig}/robot/clear", payload=b"{}", timeout=10.0))
+        assert [r.ok is not None for r in replies] == [True] and robot.fault == ""
+        assert wait_until(lambda: any("interrupted by a fault" in h.detail for h in health), 5)
+        assert moving_speedl(arm, after_fault) == 0  # the interrupted goal does not move again
+        driver.goal_id = "g2"
+        assert wait_until(lambda: moving_speedl(arm, after_fault) > 0, 5)  # a new goal does
