@@ -81,3 +81,29 @@ def test_the_twin_never_lets_the_ends_exceed_the_separation_limit():
     robot.disconnect()
     assert max(seps) <= limit + 1e-4  # the first-order guard may overshoot by the sideways motion only
     assert clipped[-1] and max(seps) > limit - 0.01
+
+
+def test_the_separation_guard_never_pushes_an_axis_past_its_speed_limit():
+    # one end fixed, the pair already over-stretched along a diagonal chord: removing the stretching part of
+    # (-0.1, +0.1) m/s leaves (-0.06, +0.12) m/s, over the 0.1 m/s bound; the output is scaled back within it
+    limits = SafetyLimits.for_task("real2d", length_m=0.5)
+    ends = np.array([[0.0, 0.0, 0.0], [0.44, 0.22, 0.0]])  # 0.49 m apart, limit 0.46
+    applied, reasons = apply_safety(REAL2D, [-0.1, 0.1, 0.0], ends, limits, 0.1)
+    assert np.max(np.abs(applied[:2])) <= limits.max_linear_m_s + 1e-12
+    chord = (ends[1] - ends[0])[:2] / np.linalg.norm(ends[1] - ends[0])
+    assert -applied[:2] @ chord <= 1e-12  # and still not stretching
+    assert any("over-stretch" in r for r in reasons)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_no_output_exceeds_the_bounds_whatever_comes_in(seed):
+    rng = np.random.default_rng(seed)
+    for task in (TASK2D, REAL2D, task_spec("3d")):
+        limits = SafetyLimits.for_task(task.name, length_m=0.5)
+        ends = rng.uniform(-0.3, 0.3, (2, 3)) + [0.0, 0.0, 0.5 if task.l == 3 else 0.0]
+        if task.l == 2:
+            ends[:, 2] = 0.0
+        r_dot = rng.normal(0.0, 0.3, task.n)
+        applied, _ = apply_safety(task, r_dot, ends, limits, 0.1)
+        bound = np.where(task.angular_mask, limits.max_angular_rad_s, limits.max_linear_m_s)
+        assert np.all(np.abs(applied) <= bound + 1e-12), (task.name, r_dot, applied)

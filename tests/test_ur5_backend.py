@@ -14,6 +14,7 @@ import pytest
 import ur5_fake
 from conftest import ROOT, wait_until
 from schemas.tasks import SPATIAL, TaskSpec, task_spec
+from services.rig_limits import real_rig
 from services.robot_io.ur5.backend import UR5Robot
 from services.robot_io.ur5.config import ArmFrame, FixedEnd, TableFile, UR5Config
 from services.robot_io.ur5.driver import UR5SetupError
@@ -66,7 +67,7 @@ def test_speedl_is_the_table_twist_in_the_base_frame(rigs):
     assert not applied.clipped, applied.reasons
     (xd, acc, t), = arm.args("speedL")
     np.testing.assert_allclose(xd, [0.01, 0.02, 0, 0, 0, 0.1], atol=1e-12)
-    assert acc == robot.config.max_linear_acc_m_s2 and t == 0.0
+    assert acc == robot.config.limits.max_linear_acc_m_s2 and t == 0.0
     names = arm.names()
     # the robot is asked about the pose ahead before it moves, and the watchdog is kicked after
     assert names.index("isPoseWithinSafetyLimits") < names.index("speedL") < len(names) - 1
@@ -86,7 +87,7 @@ def test_state_is_the_tcp_pose_in_the_table_frame(rigs):
 
 
 def test_speed_and_acceleration_limits(rigs):
-    robot, (arm,) = rigs(max_linear_acc_m_s2=0.2)
+    robot, (arm,) = rigs(limits=real_rig().model_copy(update={"max_linear_acc_m_s2": 0.2}))
     seen = [robot.send_action(np.array([1.0, 0.0, -5.0])) for _ in range(4)]
     vx = [a.r_dot[0] for a in seen]
     np.testing.assert_allclose(vx, [0.02, 0.04, 0.05, 0.05])  # +0.2 m/s² × 0.1 s per step, then 0.05 m/s
@@ -114,7 +115,7 @@ def test_workspace_box_in_the_table_frame(rigs):
 
 def test_the_shared_over_stretch_guard_applies(rigs):
     robot, (arm,) = rigs()
-    far = 0.3 - robot.config.limits.max_separation_m + 0.001  # the clamped end is at x = 0.3
+    far = 0.3 - robot.limits.max_separation_m + 0.001  # the clamped end is at x = 0.3
     place(arm, [far, 0.0, 0.02], TURNED)
     applied = robot.send_action(np.array([-0.03, 0.0, 0.0]))
     assert applied.r_dot[0] > -0.03 and any("over-stretch" in r for r in applied.reasons)

@@ -7,14 +7,12 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, Field
 
-from schemas.tasks import TaskName, TaskSpec, task_spec
+from schemas.tasks import TaskName, TaskSpec
 from services.controller.control_law import axis_limits, control_velocity
 from services.controller.crossing import Crossing
 from services.controller.start_phase import StartPhase
 from services.controller.stuck import StuckCheck
-
-DEFAULT_WORKSPACE = {2: ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), 3: ((-1.0, -1.0, 0.0), (1.0, 1.0, 1.7))}
-"""Per l: (low, high) corner of the box goals must lie in, m (the twin's workspace; 3D down to the floor)."""
+from services.rig_limits import twin_rig
 
 
 class ControlLaw(BaseModel):
@@ -83,9 +81,9 @@ class ControllerConfig(BaseModel):
     features_m: int = Field(8, ge=1, description="features expected before any has been seen")
 
     def workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """The workspace box (low, high), m: the twin's box in 2D; in 3D from the floor up (features hang low)."""
-        lo, hi = DEFAULT_WORKSPACE[task_spec(self.task).l]
-        return self.workspace_min_m or lo, self.workspace_max_m or hi
+        """The workspace box (low, high), m: the rig's (services/rig_limits.py) unless set here."""
+        rig = twin_rig(self.task)
+        return self.workspace_min_m or rig.workspace_min_m, self.workspace_max_m or rig.workspace_max_m
 
     @property
     def query_timeout_s(self) -> float:

@@ -13,6 +13,7 @@ import numpy as np
 from pydantic import BaseModel, Field, ValidationError
 
 from schemas.messages import GoalShape
+from services.rig_limits import RigLimits
 
 
 class GoalRejected(ValueError):
@@ -25,8 +26,10 @@ class ObjectLimits(BaseModel):
     m: int = Field(8, ge=1, description="number of features on the object")
     l: int = Field(2, ge=2, le=3, description="coordinates per feature position (2: x, y; 3: x, y, z)")
     length_m: float | None = Field(None, gt=0, description="object length, m (None: the length check is skipped)")
-    workspace_min_m: tuple[float, float, float] = Field((-1.0, -1.0, -0.05), description="low corner of the box, m")
-    workspace_max_m: tuple[float, float, float] = Field((1.0, 1.0, 1.5), description="high corner of the box, m")
+    workspace_min_m: tuple[float, float, float] = Field(default_factory=lambda: RigLimits().workspace_min_m,
+                                                        description="low corner of the box, m")
+    workspace_max_m: tuple[float, float, float] = Field(default_factory=lambda: RigLimits().workspace_max_m,
+                                                        description="high corner of the box, m")
     stretch_slack: float = Field(0.02, ge=0, description="relative slack on the arc-length check (model error, noise)")
     stretch_slack_m: float = Field(0.005, ge=0, description="absolute slack on the arc-length check, m")
 

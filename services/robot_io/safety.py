@@ -4,7 +4,9 @@
     applied, reasons = apply_safety(task_spec("2d"), r_dot, ends_pos, limits, dt_s=0.1)
 
 In order: per-axis speed limits, the separation guard (the ends are never driven further apart than the
-object allows, nor into each other), and the workspace box (an end never leaves it within the step).
+object allows, nor into each other), the workspace box (an end never leaves it within the step), and last a
+common slow-down of the translation should the guard have pushed an axis past its speed limit: the output
+never exceeds any of the bounds.
 Each change is reported in `reasons`, which the state message carries as `clip_reasons`.
 """
 
@@ -13,30 +15,32 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, Field
 
-from schemas.tasks import ANGULAR_AXES, TaskSpec, task_spec
+from schemas.tasks import ANGULAR_AXES, TaskSpec
+from services.rig_limits import RigLimits, twin_rig
 from services.robot_io.kinematics import end_twists, task_vector
 
-MAX_SEPARATION_RATIO = 0.92
-"""The chain cannot stretch: ends more than about 0.92 × length apart tear it off a gripper."""
-
-
 class SafetyLimits(BaseModel):
-    max_linear_m_s: float = Field(0.1, gt=0.0, description="per linear axis, m/s")
-    max_angular_rad_s: float = Field(1.0, gt=0.0, description="per angular axis, rad/s")
-    workspace_min_m: tuple[float, float, float] = Field((-1.0, -1.0, 0.3), description="box corner x y z, m")
-    workspace_max_m: tuple[float, float, float] = Field((1.0, 1.0, 1.7), description="box corner x y z, m")
-    max_separation_m: float = Field(0.5, gt=0.0, description="ends are never driven further apart, m")
-    min_separation_m: float = Field(0.03, ge=0.0, description="ends are never driven closer, m")
+    """What the safety layer bounds, for one object on one rig (`SafetyLimits.of`)."""
+
+    max_linear_m_s: float = Field(gt=0.0, description="per linear axis, m/s")
+    max_angular_rad_s: float = Field(gt=0.0, description="per angular axis, rad/s")
+    workspace_min_m: tuple[float, float, float] = Field(description="box corner x y z, m")
+    workspace_max_m: tuple[float, float, float] = Field(description="box corner x y z, m")
+    max_separation_m: float = Field(gt=0.0, description="ends are never driven further apart, m")
+    min_separation_m: float = Field(ge=0.0, description="ends are never driven closer, m")
 
     @classmethod
-    def for_task(cls, task: str, length_m: float, **overrides) -> "SafetyLimits":
-        """Limits for an object of `length_m` in `task`: separation within [0.1, 0.92] × length."""
-        spec = task_spec(task)
-        values: dict = dict(max_separation_m=MAX_SEPARATION_RATIO * length_m, min_separation_m=0.1 * length_m)
-        if spec.l == 2:  # the table plane: the height is not driven
-            values.update(workspace_min_m=(-1.0, -1.0, -1.0), workspace_max_m=(1.0, 1.0, 1.0))
-        values.update(overrides)
-        return cls(**values)
+    def of(cls, rig: RigLimits, length_m: float) -> "SafetyLimits":
+        """The rig's limits for an object of `length_m`: its separation range scaled to that length."""
+        closest, furthest = rig.separation_m(length_m)
+        return cls(max_linear_m_s=rig.max_linear_m_s, max_angular_rad_s=rig.max_angular_rad_s,
+                   workspace_min_m=rig.workspace_min_m, workspace_max_m=rig.workspace_max_m,
+                   max_separation_m=furthest, min_separation_m=closest)
+
+    @classmethod
+    def for_task(cls, task: str, length_m: float) -> "SafetyLimits":
+        """The twin's limits in `task` for an object of `length_m`."""
+        return cls.of(twin_rig(task), length_m)
 
 
 def check_command(task: TaskSpec, r_dot) -> np.ndarray:
@@ -118,4 +122,19 @@ def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimi
     if why and clip_separation(twists, ends_pos, movable, limits, dt_s)[1]:
         twists[:, :3] = 0.0  # the box and the separation guard disagree: do not translate at all
         reasons.append("translation stopped: workspace edge and separation limit conflict")
-    return task_vector(task, twists), reasons
+    twists, why = slow_translation(twists, limits)
+    return task_vector(task, twists), reasons + why
+
+
+def slow_translation(twists: np.ndarray, limits: SafetyLimits) -> tuple[np.ndarray, list[str]]:
+    """Scale both ends' translation by one factor so that no linear axis exceeds its bound.
+
+    The separation guard moves velocity between axes and can push one past the speed limit; a common factor
+    in [0, 1] keeps the direction, so the separation rate and each end's step into the box only shrink and
+    what the guards allowed stays allowed."""
+    fastest = float(np.max(np.abs(twists[:, :3])))
+    if fastest <= limits.max_linear_m_s:
+        return twists, []
+    out = twists.copy()
+    out[:, :3] *= limits.max_linear_m_s / fastest
+    return out, [f"translation scaled by {limits.max_linear_m_s / fastest:.3f} (speed limit after the separation guard)"]

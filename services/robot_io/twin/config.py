@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, Field, model_validator
 
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
+from services.rig_limits import RigLimits, twin_rig
 from services.robot_io.safety import SafetyLimits
 from services.robot_io.twin.catalogue import DLOParams, resolve_one
 
@@ -61,7 +62,8 @@ class TwinConfig(BaseModel):
     dlo: DLOParams = Field(default_factory=lambda: resolve_one("test"))
     features: int = Field(DEFAULT_FEATURES, ge=1, le=64, description="m: features spread evenly, ends excluded")
     physics: PhysicsConfig = Field(default_factory=PhysicsConfig)
-    safety: SafetyLimits | None = Field(None, description="None: SafetyLimits.for_task(task, object length)")
+    limits: RigLimits | None = Field(None, description="the rig's limits (None: the task's twin rig, "
+                                                        "services/rig_limits.py)")
     health: HealthLimits = Field(default_factory=HealthLimits)
     placement: Placement = Field(default_factory=Placement)
     render_table: bool = Field(True, description="2D: draw a table plane under the object (for cameras)")
@@ -84,4 +86,4 @@ class TwinConfig(BaseModel):
         return task_spec(self.task)
 
     def safety_limits(self) -> SafetyLimits:
-        return self.safety or SafetyLimits.for_task(self.task, self.dlo.length_m)
+        return SafetyLimits.of(self.limits or twin_rig(self.task), self.dlo.length_m)

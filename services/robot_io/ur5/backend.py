@@ -27,7 +27,7 @@ import numpy as np
 from schemas.tasks import TaskSpec
 from services.robot_io.kinematics import end_twists
 from services.robot_io.robot import AppliedAction, Robot, RobotState
-from services.robot_io.safety import apply_safety, check_command
+from services.robot_io.safety import SafetyLimits, apply_safety, check_command
 from services.robot_io.ur5.config import UR5Config
 from services.robot_io.ur5.driver import RtdeDriver, UR5SetupError
 from services.robot_io.ur5.frames import (
@@ -89,7 +89,7 @@ class UR5Robot(Robot):
         self._pending_notices: list[str] = []  # delivered outside the lock (listeners may do I/O)
         self._prev_r_dot = np.zeros(task.n)
         self._fixed_ends: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self.limits = config.limits
+        self.limits = SafetyLimits.of(config.limits, config.object_length_m)
         self._last_cycle_mono_s: float | None = None
         self._monitor: threading.Thread | None = None
         self._monitor_stop = threading.Event()
@@ -186,8 +186,7 @@ class UR5Robot(Robot):
         self.twin.connect()
         start = self.twin.get_state()
         # the object is the twin's: its length sets the separation guard
-        self.limits = self.config.limits.model_copy(update={
-            "max_separation_m": self.twin.limits.max_separation_m, "min_separation_m": self.twin.limits.min_separation_m})
+        self.limits = SafetyLimits.of(self.config.limits, twin_cfg.dlo.length_m)
         self._fixed_ends = {e: (start.ends_pos[e], start.ends_quat[e]) for e in range(2)
                             if e not in moving_ends(self.task)}
         by_host = {a.host: a for a in self._arms}
@@ -228,8 +227,8 @@ class UR5Robot(Robot):
         except ValueError as e:  # a command that must not be applied at all
             self._hold()
             return zero, [f"command refused: {e}"]
-        r, reasons = limit_acceleration(self.task, r, self._prev_r_dot, self.config.max_linear_acc_m_s2,
-                                        self.config.max_angular_acc_rad_s2, duration_s)
+        r, reasons = limit_acceleration(self.task, r, self._prev_r_dot, self.config.limits.max_linear_acc_m_s2,
+                                        self.config.limits.max_angular_acc_rad_s2, duration_s)
         try:
             for arm in self._arms:
                 arm.tcp_pose = np.asarray(arm.receive.getActualTCPPose(), float)
@@ -255,7 +254,7 @@ class UR5Robot(Robot):
                 if not np.any(xd):  # a stop is a speedStop (crisp, at stop_deceleration), idle sends nothing
                     self._stop_arm(arm)
                     continue
-                if not arm.control.speedL(xd.tolist(), self.config.max_linear_acc_m_s2, 0.0):
+                if not arm.control.speedL(xd.tolist(), self.config.limits.max_linear_acc_m_s2, 0.0):
                     raise RuntimeError(f"{arm.host} refused speedL")
                 self._kick(arm)
                 arm.moving = True

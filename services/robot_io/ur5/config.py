@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.base import Finite, Quat, Vec3
 from schemas.tasks import TaskName
-from services.robot_io.safety import SafetyLimits
+from services.rig_limits import RigLimits, real_rig
 from services.robot_io.twin.config import TwinConfig
 
 Pose = Annotated[list[Finite], Field(min_length=6, max_length=6,
@@ -71,17 +71,12 @@ def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def real_rig_limits() -> SafetyLimits:
-    """The shared safety limits for a real arm, in the table frame: slow, and a box over the table."""
-    return SafetyLimits(max_linear_m_s=0.05, max_angular_rad_s=0.5, workspace_min_m=(-0.5, -0.5, -0.01),
-                        workspace_max_m=(0.5, 0.5, 0.4))
-
-
 class UR5Config(BaseModel):
     """One UR arm per driven end, reached over RTDE (ur-rtde), with the limits a real arm needs.
 
-    `limits` is the shared safety layer (services/robot_io/safety.py: per-axis speeds, the workspace box in
-    the table frame, the over-stretch guard); the numbers after it are what only a real arm needs on top.
+    `limits` are the rig's (services/rig_limits.py: per-axis speeds and accelerations, the workspace box in
+    the table frame, the separation range as a share of `object_length_m`); the numbers after them are what
+    only a real arm needs on top.
     """
 
     model_config = ConfigDict(extra="forbid")  # a mistyped safety setting must not pass silently
@@ -91,8 +86,11 @@ class UR5Config(BaseModel):
     table: TableFile = Field(default_factory=TableFile, description="the table frame of each arm (table.json)")
     dry_run: bool = Field(False, description="connect to nothing: log each speedL it would send, the twin plays the object")
     twin: TwinConfig | None = Field(None, description="dry run: the twin that plays the object (None: the task's default)")
-    limits: SafetyLimits = Field(default_factory=real_rig_limits, description="speed, workspace (table frame) and "
-                                 "separation limits; set max_separation_m to 0.92 × the object's length")
+    limits: RigLimits = Field(default_factory=real_rig, description="speeds, accelerations, workspace (table "
+                              "frame) and separation range of the rig")
+    object_length_m: Annotated[float, Field(gt=0, le=5.0)] = Field(
+        0.55, description="the held object's length, m: the ends stay within the rig's separation range of it "
+                          "(a dry run uses its twin's object instead)")
     home_ends_pos_m: list[Vec3] | None = Field(None, min_length=2, max_length=2,
                                                description="`dlo robot home`: end 0 and end 1 positions, table frame, m "
                                                            "(a fixed end: its clamp position); None: no home")
@@ -100,8 +98,6 @@ class UR5Config(BaseModel):
                                                    description="their orientations, table frame (None: level, along +x)")
     tcp_from_end_rotvec: Vec3 = Field(default_factory=lambda: [math.pi, 0.0, 0.0],
                                       description="R_tcp_end as a rotation vector, rad: turns the TCP frame into the end frame")
-    max_linear_acc_m_s2: Annotated[float, Field(gt=0, le=5.0)] = Field(0.5, description="per-axis linear acceleration limit, m/s²")
-    max_angular_acc_rad_s2: Annotated[float, Field(gt=0, le=10.0)] = Field(1.5, description="per-axis angular acceleration limit, rad/s²")
     stop_deceleration_m_s2: Annotated[float, Field(gt=0, le=20.0)] = Field(5.0, description="speedStop deceleration, m/s²")
     deadman_s: Annotated[float, Field(gt=0, le=2.0)] = Field(0.3, description="no command for this long → speedStop, s")
     watchdog_min_frequency_hz: Annotated[float, Field(gt=0, le=100)] = Field(
