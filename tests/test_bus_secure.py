@@ -7,13 +7,14 @@ import contextlib
 import os
 import stat
 import subprocess
+import sys
 import threading
 
 import pytest
 import zenoh
 
 import ur5_fake
-from conftest import dlo_process, stop_process, wait_until
+from conftest import ROOT, dlo_process, stop_process, wait_until
 from schemas import keys
 from schemas.messages import EndEffectorState, GoalResponse, GoalShape, VelocityCommand
 from schemas.tasks import task_spec
@@ -244,3 +245,14 @@ def test_only_the_operator_clears_a_fault_and_clearing_does_not_resume_the_goal(
         assert moving_speedl(arm, after_fault) == 0  # the interrupted goal does not move again
         driver.goal_id = "g2"
         assert wait_until(lambda: moving_speedl(arm, after_fault) > 0, 5)  # a new goal does
+
+
+def test_the_readme_operator_snippet_works(stack):
+    sec, watch = stack
+    readme = (ROOT / "README.md").read_text()
+    snippet = next(block for block in readme.split("```python\n")[1:] if "credentials/operator/zenoh.json5" in block)
+    code = snippet.split("```")[0].replace('"credentials/operator/zenoh.json5"', repr(str(sec.file("operator"))))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and '"goal_id":"g1"' in done.stdout, done.stdout + done.stderr
+    with open_raw(sec.config("operator")) as operator:  # the goal may run: end it
+        operator.put("dlo/sim/goal/cancel", b'{"goal_id": "g1"}')
