@@ -14,15 +14,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_for_port(port: int, timeout_s: float = 10.0) -> None:
-    """Return once something accepts TCP connections on 127.0.0.1:`port`; TimeoutError after `timeout_s`."""
+def wait_for_port(port: int, timeout_s: float = 10.0, host: str = "127.0.0.1") -> None:
+    """Return once something accepts TCP connections on `host`:`port`; TimeoutError after `timeout_s`."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
+            if s.connect_ex((host, port)) == 0:
                 return
         time.sleep(0.02)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout_s:g} s")
+    raise TimeoutError(f"nothing listens on {host}:{port} after {timeout_s:g} s")
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
