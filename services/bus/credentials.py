@@ -118,8 +118,13 @@ def make_credentials(directory: Path, endpoint: str, hosts: list[str]) -> None:
 
 
 def ensure_credentials(directory: Path, endpoint: str, hosts: list[str]) -> bool:
-    """Make the credentials unless the folder has them already; True when they were made now."""
-    if all(role_config(directory, r).exists() for r in (*ROLES, "router")):
-        return False
-    make_credentials(directory, endpoint, hosts)
-    return True
+    """Make the credentials unless the folder has them already (for this endpoint: ValueError when they were
+    made for another one, whose certificate the clients would not accept); True when they were made now."""
+    if not all(role_config(directory, r).exists() for r in (*ROLES, "router")):
+        make_credentials(directory, endpoint, hosts)
+        return True
+    made_for = json.loads(role_config(directory, "router").read_text())["listen"]["endpoints"]
+    if made_for != [endpoint]:
+        raise ValueError(f"the credentials in {directory} were made for {', '.join(made_for)}, not {endpoint}: "
+                         f"use that endpoint, another --run-dir, or delete the folder to make new ones")
+    return False

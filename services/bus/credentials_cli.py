@@ -28,5 +28,8 @@ def make(directory: Path, connect: str, hosts: tuple[str, ...]):
     """
     if not connect.startswith("tls/"):
         raise click.BadParameter("a secure endpoint is tls/HOST:PORT", param_hint="--connect")
-    made = ensure_credentials(directory, connect, sorted({host_of(connect), *hosts, "localhost", "127.0.0.1"}))
+    try:
+        made = ensure_credentials(directory, connect, sorted({host_of(connect), *hosts, "localhost", "127.0.0.1"}))
+    except ValueError as e:
+        raise click.ClickException(str(e)) from None
     click.echo(f"{'made' if made else 'kept the'} credentials in {directory}: <role>/zenoh.json5 for each role")

@@ -46,7 +46,10 @@ def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: boo
 
     host, _ = host_port(endpoint)
     credentials = Path(run_dir).resolve() / "credentials"
-    ensure_credentials(credentials, endpoint, sorted({host, "localhost", "127.0.0.1"}))
+    try:
+        ensure_credentials(credentials, endpoint, sorted({host, "localhost", "127.0.0.1"}))
+    except ValueError as e:
+        raise StackError(str(e)) from None
     return {"credentials": str(credentials)}
 
 

@@ -1,0 +1,64 @@
+"""`dlo up --secure`: credentials made once, every service a client over TLS with its own role, and no key or
+password ever printed, logged, recorded or written outside the credentials folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from conftest import ROOT, free_port
+from services.bus.acl import ROLES
+
+
+def dlo(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DLO_")}
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout, env={**env, "PYTHONUNBUFFERED": "1"})
+
+
+def secrets_of(credentials) -> list[bytes]:
+    passwords = [json.loads((credentials / r / "zenoh.json5").read_text())["transport"]["auth"]["usrpwd"]["password"]
+                 for r in ROLES]
+    keys = [(credentials / f).read_text().split("-----")[2].strip().splitlines()[0]
+            for f in ("ca/ca.key", "router/router.key")]
+    return [s.encode() for s in passwords + keys]
+
+
+def test_a_secure_stack_comes_up_with_clients_only_and_keeps_its_secrets(tmp_path):
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    run_dir, rec = tmp_path / "run", tmp_path / "rec"
+    common = ("--connect", endpoint, "--run-dir", str(run_dir))
+    up = dlo("up", "--secure", "--task", "2d", "--clock", "sim", "--record-dir", str(rec), *common)
+    try:
+        assert up.returncode == 0, up.stdout + up.stderr
+        credentials = run_dir / "credentials"
+        assert "operator/zenoh.json5" in up.stdout
+        logs = {p.stem: p.read_text() for p in (run_dir / "logs").glob("*.log")}
+        assert set(logs) == {"router", "recorder", "robot_io", "estimator", "controller"}
+        for name, text in logs.items():
+            mode = "router" if name == "router" else "client"
+            assert f"({mode}, {endpoint})" in text, (name, text[-2000:])
+        again = dlo("up", "--secure", "--task", "2d", *common)
+        assert again.returncode == 1 and "already up" in again.stderr  # and the credentials stay as they were
+    finally:
+        down = dlo("down", *common)
+    assert down.returncode == 0, down.stdout + down.stderr
+    secrets = secrets_of(credentials)
+    outside = [p for p in tmp_path.rglob("*") if p.is_file() and credentials not in p.parents]
+    assert any(p.suffix == ".mcap" for p in outside) and (run_dir / "state.json") in outside
+    for path in outside:
+        data = path.read_bytes()
+        assert not any(s in data for s in secrets), f"a secret in {path}"
+    for text in (up.stdout, up.stderr, down.stdout):
+        assert not any(s.decode() in text for s in secrets)
+
+
+def test_secure_needs_a_tls_endpoint_and_keeps_to_the_one_its_credentials_are_for(tmp_path):
+    plain = dlo("up", "--secure", "--connect", f"tcp/127.0.0.1:{free_port()}", "--run-dir", str(tmp_path))
+    assert plain.returncode == 2 and "--connect tls/HOST:PORT" in plain.stderr
+    made = dlo("credentials", "make", "--dir", str(tmp_path / "credentials"), "--connect", "tls/127.0.0.1:9")
+    assert made.returncode == 0 and "made" in made.stdout
+    other = dlo("up", "--secure", "--connect", f"tls/127.0.0.1:{free_port()}", "--run-dir", str(tmp_path))
+    assert other.returncode == 2 and "were made for tls/127.0.0.1:9" in other.stderr
