@@ -10,6 +10,8 @@ import sys
 
 from conftest import ROOT, free_port
 from services.bus.acl import ROLES
+from services.launcher.compose import DEFAULT_COMPOSE, load_plan
+from services.launcher.stack import security_variables
 
 
 def dlo(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -62,3 +64,15 @@ def test_secure_needs_a_tls_endpoint_and_keeps_to_the_one_its_credentials_are_fo
     assert made.returncode == 0 and "made" in made.stdout
     other = dlo("up", "--secure", "--connect", f"tls/127.0.0.1:{free_port()}", "--run-dir", str(tmp_path))
     assert other.returncode == 2 and "were made for tls/127.0.0.1:9" in other.stderr
+
+
+def test_the_compose_file_gives_each_service_its_role_and_passes_the_stack_settings(tmp_path):
+    env = {"DLO_CREDENTIALS": "/srv/creds", "DLO_INSECURE": "1", "DLO_LISTEN": "tls/10.0.0.5:7447"}
+    plans = {p.name: p for p in load_plan(DEFAULT_COMPOSE, {**env, "COMPOSE_PROFILES": "vision"})}
+    assert {name: p.environment["DLO_ROLE"] for name, p in plans.items()} == {
+        "router": "router", "recorder": "recorder", "robot_io": "robot_io", "vision": "vision",
+        "estimator": "estimator", "controller": "controller"}
+    assert all(p.environment["DLO_CREDENTIALS"] == "/srv/creds" for p in plans.values())
+    assert plans["router"].environment["DLO_INSECURE"] == "1"
+    assert security_variables("tcp/10.0.0.5:7447", tmp_path, secure=False, insecure=True) == {"insecure": "1"}
+    assert security_variables("tcp/127.0.0.1:7447", tmp_path, secure=False, insecure=False) == {}
