@@ -5,11 +5,12 @@ Two stacks side by side in one run, under the same load: each a router, `dlo est
 client's password and enforces the roles' ACL (`dlo up --secure`'s credentials). This process plays robot_io
 on both (robot_io role on the secure one): a state and its features at 10 Hz, the features held still so the
 goal never ends, and it times each state's put to the arrival of the command the controller answers it with
-(the controller's Jacobian query to the estimator included: three trips through the router).
+(the controller's Jacobian query to the estimator included: three trips through the router). The two stacks
+tick half a period apart, so neither loop waits for the other's CPU.
 
 Target: secure median <= 1.10 x plain median. Exits 1 when missed.
 
-    .venv/bin/python bench/bench_secure.py [--ticks 300]
+    .venv/bin/python bench/bench_secure.py [--ticks 600]
 """
 
 from __future__ import annotations
@@ -125,12 +126,12 @@ def run(ticks: int, work: Path) -> dict[str, list[float]]:
         stop_ticks = threading.Event()
 
         def publish() -> None:
-            t0, step = time.monotonic(), 0
-            while not stop_ticks.wait(max(0.0, t0 + step * PERIOD_S - time.monotonic())):
-                order = list(plants.values())
-                for plant in order[::-1] if step % 2 else order:  # neither stack always goes first
-                    plant.tick(step)
-                step += 1
+            """Each stack at 10 Hz, half a period apart: neither loop competes with the other for the CPU."""
+            t0, k = time.monotonic(), 0
+            order = list(plants.values())
+            while not stop_ticks.wait(max(0.0, t0 + k * PERIOD_S / 2 - time.monotonic())):
+                order[k % 2].tick(k // 2)
+                k += 1
 
         ticker = threading.Thread(target=publish)
         ticker.start()
@@ -150,7 +151,7 @@ def run(ticks: int, work: Path) -> dict[str, list[float]]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--ticks", type=int, default=300, help="control ticks to measure per stack (10 per second)")
+    parser.add_argument("--ticks", type=int, default=600, help="control ticks to measure per stack (10 per second)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-secure-") as tmp:
         r = run(args.ticks, Path(tmp))
