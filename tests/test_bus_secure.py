@@ -16,7 +16,7 @@ import zenoh
 import ur5_fake
 from conftest import ROOT, dlo_process, stop_process, wait_until
 from schemas import keys
-from schemas.messages import EndEffectorState, GoalResponse, GoalShape, VelocityCommand
+from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotRequest, VelocityCommand
 from schemas.tasks import task_spec
 from secure_bus import flush, open_raw, secure_router
 from services.bus import Bus, BusConfig
@@ -256,3 +256,22 @@ def test_the_readme_operator_snippet_works(stack):
     assert done.returncode == 0 and '"goal_id":"g1"' in done.stdout, done.stdout + done.stderr
     with open_raw(sec.config("operator")) as operator:  # the goal may run: end it
         operator.put("dlo/sim/goal/cancel", b'{"goal_id": "g1"}')
+
+
+@pytest.mark.parametrize("role", sorted(set(ROLES) - {"operator"}))
+def test_only_the_operator_resets_or_homes_the_robot(stack, role):
+    sec, watch = stack
+    responses = []
+    with contextlib.ExitStack() as es:
+        session = es.enter_context(zenoh.open(BusConfig.from_file(sec.file("viewer")).zenoh_config()))
+        bus = Bus(session, "sim")
+        es.callback(bus.undeclare_all)
+        bus.subscribe(keys.ROBOT_RESPONSE, responses.append)
+        intruder = es.enter_context(open_raw(sec.config(role)))
+        operator = es.enter_context(open_raw(sec.config("operator")))
+        for op in ("reset", "home"):
+            intruder.put(f"dlo/sim/robot/{op}", RobotRequest(request_id=f"by-{role}").to_json_bytes())
+        flush(intruder)
+        operator.put("dlo/sim/robot/reset", RobotRequest(request_id=f"probe-{role}").to_json_bytes())
+        assert wait_until(lambda: any(r.request_id == f"probe-{role}" for r in responses), 10)  # robot_io listens
+    assert not [r for r in responses if r.request_id == f"by-{role}"]

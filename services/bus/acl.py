@@ -29,18 +29,20 @@ class Rights:
     reads: tuple[str, ...] = field(default=(EVERYTHING,))
 
 
-OPERATOR_ACTIONS = ("dlo/*/goal/**", "dlo/*/robot/home", "dlo/*/robot/reset", "dlo/*/robot/clear")
+OPERATOR_PUTS = ("dlo/*/goal/**", "dlo/*/robot/home", "dlo/*/robot/reset")
+OPERATOR_QUERIES = ("dlo/*/robot/clear",)
 
 ROLES: dict[str, Rights] = {
     "controller": Rights(put=("dlo/*/robot/command", "dlo/*/goal/response", "dlo/*/goal/outcome",
                               "dlo/*/controller/**"),
                          query=("dlo/*/estimator/jacobian",)),
-    "robot_io": Rights(put=("dlo/*/robot/state", "dlo/*/robot/fault", "dlo/*/features/twin", "dlo/*/camera/**"),
-                       serve=("dlo/*/robot/clear", "dlo/*/robot/home", "dlo/*/robot/reset")),
+    "robot_io": Rights(put=("dlo/*/robot/state", "dlo/*/robot/fault", "dlo/*/robot/response", "dlo/*/features/twin",
+                            "dlo/*/camera/**"),
+                       serve=("dlo/*/robot/clear",)),
     "estimator": Rights(put=("dlo/*/estimator/log/**",), serve=("dlo/*/estimator/jacobian",)),
     "vision": Rights(put=("dlo/*/features/vision",)),
     "recorder": Rights(),
-    "operator": Rights(put=OPERATOR_ACTIONS, query=OPERATOR_ACTIONS, service=False),
+    "operator": Rights(put=OPERATOR_PUTS, query=OPERATOR_QUERIES, service=False),
     "viewer": Rights(service=False),
 }
 """Every role of a secure stack. Only the controller may put robot/command; only the operator may act on goals
