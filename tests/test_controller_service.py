@@ -41,6 +41,7 @@ class LinearPlant:
         self.commands: list[VelocityCommand] = []
         self.requests = []
         self.features_on = True
+        self.fault = ""
         self.lock = threading.Lock()
         self.state_pub = bus.publisher(keys.ROBOT_STATE)
         self.features_pub = bus.publisher(keys.FEATURES_TWIN)
@@ -53,7 +54,7 @@ class LinearPlant:
         self.seq += 1
         self.state_pub.put(EndEffectorState(task="2d", seq=self.seq, step=self.step, sim_time_s=0.1 * self.step,
                                             ends_pos=ENDS, ends_quat=QUATS, r_dot_applied=list(r_dot),
-                                            command_seq=command_seq))
+                                            command_seq=command_seq, fault=self.fault))
         if self.features_on:
             self.features_pub.put(FeaturePositions(source="twin", seq=self.seq, step=self.step, sim_time_s=0.1 * self.step,
                                                    positions=self.x.reshape(8, 2).tolist()))
@@ -279,4 +280,23 @@ def test_a_new_goal_preempts_the_running_one_and_a_robot_home_cancels_it(bus_con
     assert running.stage_reason == ""  # the plain config has no start phase or crossing: eq. 13 from the first tick
     assert cancelled is not None and cancelled.result == "cancelled" and "sent the robot home (home-1)" in cancelled.reason
     assert idle.stage == "" and plant.step == steps  # nothing is commanded once the goal is cancelled
+    plant.close()
+
+
+def test_a_robot_fault_ends_the_goal_and_clearing_it_does_not_resume_motion(bus_config, bus):
+    plant, _ = make_plant(bus, "wall")
+    far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
+    boxes = inboxes(bus)
+    with controller_thread(bus_config, clock="wall"):
+        plant.start()
+        assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted
+        wait_status(boxes, lambda s: s.phase == "running" and s.tick_latency_s is not None)
+        plant.fault = "protective stop"
+        ended = boxes["outcome"].wait(lambda o: o.goal_id == "far", 3)
+        plant.fault = ""  # cleared: the goal stays ended, nothing moves until a new goal
+        idle = wait_status(boxes, lambda s: s.stamp_ns > ended.stamp_ns and s.phase == "failed")
+        wait_status(boxes, lambda s: s.tick > idle.tick + 5)
+    assert ended is not None and not ended.success and ended.reason == "robot fault: protective stop"
+    after = [c for c in plant.commands if c.stamp_ns > idle.stamp_ns]
+    assert all(not np.any(c.r_dot) for c in after)
     plant.close()

@@ -38,6 +38,10 @@ class Hold(Exception):
     """The loop cannot act this tick; str(e) says why (goes into the status)."""
 
 
+class Abort(Exception):
+    """The goal cannot go on at all (the robot latched a fault); str(e) is the outcome's reason."""
+
+
 @dataclass
 class Observation:
     state: EndEffectorState
@@ -306,6 +310,15 @@ class ControllerService:
         except Hold as h:
             self._hold(run, str(h), start)
             return
+        except Abort as a:
+            with self._lock:
+                if self.run is run:
+                    self._finish(False, str(a))
+            if self.cfg.clock == "wall":
+                self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
+                self._stop_now = False
+            self._publish_status(start, None)
+            return
         with self._lock:
             if self.run is not run:  # replaced or cancelled meanwhile: its command must not go out
                 return
@@ -330,7 +343,8 @@ class ControllerService:
     def _compute(self, run: Run, obs: Observation) -> tuple[np.ndarray | None, Sample]:
         state, feats = obs.state, obs.features
         if state.fault:
-            raise Hold(f"robot fault: {state.fault}")
+            # clearing the fault must not resume this goal's motion: it ends here, and motion needs a new goal
+            raise Abort(f"robot fault: {state.fault}")
         if not feats.valid:
             raise Hold(f"features not usable: {feats.reason or 'no reason given'}")
         x = np.asarray(feats.positions, dtype=float)
