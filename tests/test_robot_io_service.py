@@ -111,7 +111,7 @@ def test_wall_clock_runs_at_10_hz_and_holds_still_without_fresh_commands(router,
         with rec.lock:
             states = list(rec.states)
     applied = rec.with_command(1)
-    assert 1 <= len(applied) <= 4  # fresh for 0.3 s only: about three 0.1 s ticks
+    assert 1 <= len(applied) <= 4  # fresh for 0.25 s only: two or three 0.1 s ticks
     after = [s for s in states if s.step > applied[-1].step]
     assert after and all(s.command_seq is None and not any(s.r_dot_applied) for s in after)
     assert after[-1].ends_pos == after[0].ends_pos  # the deadman holds the ends still
@@ -119,3 +119,34 @@ def test_wall_clock_runs_at_10_hz_and_holds_still_without_fresh_commands(router,
     assert moved == pytest.approx(0.005 * (len(applied) - 1), abs=1e-9)
     span = (states[-1].stamp_ns - states[-11].stamp_ns) / 1e9
     assert 0.8 < span < 1.5  # 10 states per second of wall time (a loaded machine may stretch it)
+
+
+def test_wall_clock_stops_at_the_next_step_when_the_controller_dies(router, bus, bus_config):
+    """The controller's liveliness token vanishing (its process died) stops the robot well before the deadman."""
+    import time
+
+    import zenoh
+
+    from services.bus import Bus
+
+    rec = Recorder(bus)
+    with robot_io(router, "--clock", "wall"):
+        assert wait_until(lambda: len(rec.states) >= 3, timeout_s=20)
+        with zenoh.open(bus_config.zenoh_config()) as session:
+            controller = Bus(session, bus_config.rig)
+            controller.liveliness_token("controller")
+            pub = controller.publisher(keys.ROBOT_COMMAND)
+            assert pub.wait_matched(10)
+            for seq in range(1, 11):  # a command per 0.05 s: the robot moves at every step
+                pub.put(VelocityCommand(task="2d", seq=seq, r_dot=[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]))
+                time.sleep(0.05)
+            assert wait_until(lambda: rec.with_command(9) or rec.with_command(10), timeout_s=1)
+            controller.undeclare_all()
+            died_ns = time.time_ns()
+        n0 = len(rec.states)
+        assert wait_until(lambda: len(rec.states) >= n0 + 4, timeout_s=5)
+        with rec.lock:
+            states = list(rec.states)
+    # the deadman alone (0.25 s) would still move the robot at the first two steps after the death
+    later = [s for s in states if s.stamp_ns > died_ns + 100_000_000]
+    assert later and all(s.command_seq is None and not any(s.r_dot_applied) for s in later)

@@ -215,6 +215,20 @@ class Bus:
         finally:
             sub.undeclare()
 
+    def watch_alive(self, service: str, on_change: Callable[[bool], None]):
+        """Call `on_change(True)` when the liveliness token of `service` appears (also one that exists now),
+        `on_change(False)` when it vanishes: about 10 ms after its process dies, one lease after it froze."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            try:
+                on_change(sample.kind == zenoh.SampleKind.PUT)
+            except Exception:  # a callback must never take the subscriber down
+                log.exception("liveliness handler for %s failed", service)
+
+        sub = self.session.liveliness().declare_subscriber(alive_key(service, self.rig), on_token, history=True)
+        self._declared.append(sub)
+        return sub
+
     def undeclare_all(self) -> None:
         for d in reversed(self._declared):
             try:

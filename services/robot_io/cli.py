@@ -21,7 +21,7 @@ TASK = click.Choice(list(TASKS))
 @click.option("--backend", default="twin", show_default=True, help="Robot backend (see services/robot_io/backends.py).")
 @click.option("--task", type=TASK, default="2d", show_default=True)
 @click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
-              help="wall: a 10 Hz loop with a 0.3 s deadman; sim: one 0.1 s step per command (lockstep).")
+              help="wall: a 10 Hz loop with a 0.25 s deadman (and a stop when the controller dies); sim: one 0.1 s step per command (lockstep).")
 @click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m, features (twin)")
 @click.option("--camera/--no-camera", default=False, show_default=True,
               help="twin: also publish camera frames of each state on dlo/<rig>/camera/frame (for `dlo vision`).")

@@ -1,7 +1,8 @@
 """The robot_io service: velocity commands from the bus in, the robot's state (and the twin's features) out.
 
-wall clock: a drift-free 10 Hz loop applies the newest command if it is fresher than 0.3 s, else holds
-            still (deadman).
+wall clock: a drift-free 10 Hz loop applies the newest command if it is fresher than 0.25 s, else holds
+            still (deadman). When the commanding service's liveliness token vanishes (its process died),
+            the newest command is dropped at once: the next step holds still.
 sim clock:  lockstep: each command is one step of its duration (0.1 s), answered by one state with
             command_seq = that command's seq and one features message with the same step. At start, and
             every 0.5 s of wall time without commands, the latest state and features are published
@@ -41,7 +42,9 @@ class ServiceConfig(BaseModel):
     name: str = Field("robot_io", pattern=r"^[A-Za-z0-9_\-]+$")
     clock: Literal["wall", "sim"] = "wall"
     period_s: float = Field(0.1, gt=0, le=1.0, description="wall clock: loop period, s")
-    deadman_s: float = Field(0.3, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
+    deadman_s: float = Field(0.25, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
+    commander: str = Field("controller", pattern=r"^[A-Za-z0-9_\-]+$",
+                           description="the service whose liveliness token vanishing stops the robot at the next step")
     idle_republish_s: float = Field(0.5, gt=0, le=10.0, description="sim clock: republish the state when idle this long, s")
     camera: bool = Field(False, description="twin: also publish camera frames of each state on CAMERA_FRAME "
                                             "(services/vision/publisher.py)")
@@ -94,6 +97,7 @@ class RobotIO:
                                on_invalid=lambda bad, op=operation: self._respond(RobotResponse(
                                    request_id="", operation=op, accepted=False,
                                    reason=f"not a RobotRequest: {bad.error}"[:1000])))
+        self.bus.watch_alive(cfg.commander, self._on_commander_alive)
         self.camera = None
         if cfg.camera:
             if robot.name != "twin":
@@ -167,6 +171,13 @@ class RobotIO:
         else:
             homing.moved_s += duration_s
             self.apply(r_dot, duration_s, None)
+
+    def _on_commander_alive(self, alive: bool) -> None:
+        if not alive:
+            with self._lock:
+                dropped, self._newest = self._newest, None
+            if dropped is not None:
+                log.warning("%s is gone: command %d dropped, holding still", self.cfg.commander, dropped[0].seq)
 
     def _on_invalid(self, bad: Invalid) -> None:
         self._degrade(f"invalid command on {bad.key}: {bad.error}: not applied")
