@@ -86,6 +86,8 @@ _FACTORIES: dict[type[m.Message], Callable[[int], m.Message]] = {
                                                reason="home reached after 3.2 s" if i % 2 else "driving the ends home"),
     m.InvalidMessage: lambda i: m.InvalidMessage(key="dlo/sim/robot/command", error="example: not JSON",
                                                  payload_b64=base64.b64encode(b"\x00garbage").decode()),
+    m.RecordingGap: lambda i: m.RecordingGap(key="dlo/sim/robot/state", source="EntityGlobalId { zid: 1, eid: 6 }",
+                                             first_sn=10 * i, last_sn=10 * i + 4, count=5),
 }
 
 

@@ -297,8 +297,22 @@ class InvalidMessage(Message):
     payload_b64: str = Field(description="the received bytes, base64")
 
 
+class RecordingGap(Message):
+    """What the recorder writes for samples it missed and could not recover from the publisher's history.
+
+    Sequence numbers are the publisher's Zenoh sample numbers (`source_sn`; each recorded message carries
+    its own in the MCAP `sequence` field), counted per publisher from 0."""
+
+    kind: Literal["dlo.RecordingGap/v1"] = "dlo.RecordingGap/v1"
+    key: str = Field(max_length=1000, description="key of the missed samples ('' if the publisher was never heard)")
+    source: str = Field(max_length=200, description="the publisher (Zenoh entity global id)")
+    first_sn: int | None = Field(None, ge=0, description="first missed sequence number, if known")
+    last_sn: int | None = Field(None, ge=0, description="last missed sequence number, if known")
+    count: int = Field(ge=1, description="how many samples were missed")
+
+
 ALL_MESSAGES: tuple[type[Message], ...] = (
     FeaturePositions, EndEffectorState, VelocityCommand, GoalShape, GoalCancel, GoalResponse, GoalOutcome,
     Transition, JacobianRequest, JacobianReply, ControllerStatus, CameraFrame, ServiceHealth, InvalidMessage,
-    RobotFault, ClearFault, RobotRequest, RobotResponse,
+    RobotFault, ClearFault, RobotRequest, RobotResponse, RecordingGap,
 )

@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 
 from schemas.examples import concrete_suffix, example
 from schemas.keys import ALL_KEYS, ROBOT_STATE
-from schemas.messages import ALL_MESSAGES, EndEffectorState, InvalidMessage, JacobianRequest, Transition
+from schemas.messages import ALL_MESSAGES, EndEffectorState, InvalidMessage, JacobianRequest, RecordingGap, Transition
 from services.recorder.reader import message_counts, read_messages
 from services.recorder.records import invalid_topic
 from conftest import dlo_process, stop_process
@@ -93,8 +93,8 @@ def test_every_message_kind_from_another_process_is_recorded_exactly(router, rec
                 assert isinstance(decoded.transition, Transition)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == {topic: N for topic in expected}
-    # every model crosses the bus: on a key, or nested (Transition), or as the record of a bad payload
-    assert {k.message for k in ALL_KEYS} | {Transition, InvalidMessage} == set(ALL_MESSAGES)
+    # every model crosses the bus: on a key, or nested (Transition), or as the record of a bad payload or a gap
+    assert {k.message for k in ALL_KEYS} | {Transition, InvalidMessage, RecordingGap} == set(ALL_MESSAGES)
 
 
 def test_kill9_then_recover_loses_at_most_the_last_second(router, bus, recorder, tmp_path):

@@ -2,6 +2,9 @@
 
 Nothing that arrives can raise out of a callback: a payload that does not decode or validate becomes an
 `Invalid` that is handed to `on_invalid` (logged by default).
+
+Every typed publisher is a Zenoh AdvancedPublisher: it keeps its last `history_samples` samples for late or
+restarted subscribers (the recorder) and sends heartbeats so they can detect and recover what they missed.
 """
 
 from __future__ import annotations
@@ -15,12 +18,18 @@ from typing import Callable, Generic, TypeVar
 
 import zenoh
 from pydantic import ValidationError
+from zenoh.ext import (CacheConfig, HistoryConfig, Miss, MissDetectionConfig, RecoveryConfig, declare_advanced_publisher,
+                       declare_advanced_subscriber)
 
 from schemas.base import Message
 from schemas.keys import Key, alive_key, health_key
 from schemas.messages import ServiceHealth
 
 log = logging.getLogger("dlo.bus")
+HISTORY_SAMPLES = 100
+"""Samples each publisher keeps for subscribers that missed them: 10 s of a 10 Hz topic."""
+HEARTBEAT_S = 0.5
+"""How often a publisher announces its last sequence number, so a subscriber notices a lost tail, s."""
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -55,11 +64,15 @@ def _key_str(key: Key | str, rig: str) -> str:
 
 
 class TypedPublisher(Generic[M]):
-    def __init__(self, session: zenoh.Session, key: str, model: type[M], block: bool):
+    def __init__(self, session: zenoh.Session, key: str, model: type[M], block: bool, history_samples: int):
         self.key = key
         self.model = model
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self._pub = session.declare_publisher(key, encoding=JSON, congestion_control=cc)
+        self._pub = declare_advanced_publisher(session, key, encoding=JSON, congestion_control=cc,
+                                               cache=CacheConfig(max_samples=history_samples),
+                                               sample_miss_detection=MissDetectionConfig(heartbeat=HEARTBEAT_S),
+                                               publisher_detection=True)
+        self._matching = session.declare_publisher(key)  # never puts: an AdvancedPublisher has no matching status
 
     def put(self, message: M) -> None:
         if not isinstance(message, self.model):
@@ -69,13 +82,14 @@ class TypedPublisher(Generic[M]):
     def wait_matched(self, timeout_s: float) -> bool:
         """True once some subscriber matches this key (False after `timeout_s`): what is put now arrives."""
         deadline = time.monotonic() + timeout_s
-        while not self._pub.matching_status.matching:
+        while not self._matching.matching_status.matching:
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.005)
         return True
 
     def undeclare(self) -> None:
+        self._matching.undeclare()
         self._pub.undeclare()
 
 
@@ -105,17 +119,20 @@ class Latest(Generic[M]):
 class Bus:
     """A session with typed helpers, bound to one rig namespace."""
 
-    def __init__(self, session: zenoh.Session, rig: str):
+    def __init__(self, session: zenoh.Session, rig: str, history_samples: int = HISTORY_SAMPLES):
         self.session = session
         self.rig = rig
+        self.history_samples = history_samples
         self._declared: list = []
 
     def key(self, key: Key | str) -> str:
         return _key_str(key, self.rig)
 
     def publisher(self, key: Key, model: type[M] | None = None, *, block: bool = True) -> TypedPublisher[M]:
-        """`block` (the default) waits rather than drops under congestion: nothing accepted is lost."""
-        pub = TypedPublisher(self.session, self.key(key), model or key.message, block)
+        """`block` (the default) waits rather than drops under congestion: nothing accepted is lost. Real-time
+        topics pass `block=False`: a slow subscriber then loses samples (it may recover them from the
+        publisher's history) instead of stalling the publisher's loop."""
+        pub = TypedPublisher(self.session, self.key(key), model or key.message, block, self.history_samples)
         self._declared.append(pub)
         return pub
 
@@ -151,6 +168,31 @@ class Bus:
                 log.exception("raw handler for %s failed", sample.key_expr)
 
         sub = self.session.declare_subscriber(self.key(key), handler)
+        self._declared.append(sub)
+        return sub
+
+    def subscribe_history(self, key: Key | str, on_sample: Callable[[zenoh.Sample], None],
+                          on_miss: Callable[[Miss], None]):
+        """As `subscribe_raw`, and also every sample the publishers still keep when this subscriber starts,
+        when a publisher appears, and after a gap (a bus outage, a congested link); `on_miss` is called,
+        before the next sample of that publisher, for samples that could not be recovered."""
+
+        def handler(sample: zenoh.Sample) -> None:
+            try:
+                on_sample(sample)
+            except Exception:  # a callback must never take the subscriber down
+                log.exception("history handler for %s failed", sample.key_expr)
+
+        def miss_handler(miss: Miss) -> None:
+            try:
+                on_miss(miss)
+            except Exception:  # noqa: BLE001 - as above
+                log.exception("miss handler for %s failed", miss.source)
+
+        sub = declare_advanced_subscriber(self.session, self.key(key), handler,
+                                          history=HistoryConfig(detect_late_publishers=True),
+                                          recovery=RecoveryConfig(heartbeat=True), subscriber_detection=True)
+        sub.sample_miss_listener(miss_handler)
         self._declared.append(sub)
         return sub
 

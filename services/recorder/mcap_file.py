@@ -54,7 +54,8 @@ class McapFile:
         return channel
 
     def write(self, entry: Entry) -> None:
-        self._writer.add_message(self._channel(entry), entry.log_time_ns, entry.data, entry.publish_time_ns)
+        self._writer.add_message(self._channel(entry), entry.log_time_ns, entry.data, entry.publish_time_ns,
+                                 sequence=entry.sequence)
         self.counts[entry.topic] += 1
         self._unsynced_bytes += len(entry.data)
 

@@ -2,13 +2,17 @@
 
     rec = Recorder(RecorderConfig(out_dir=Path("runs/rec")))
     rec.start()
-    bus.subscribe_raw("dlo/**", rec.on_sample)     # cheap: a timestamp and a queue put
+    bus.subscribe_history("dlo/**", rec.on_sample, rec.on_miss)   # cheap: a timestamp and a queue put
     ...
     rec.stop()                                     # drains the queue, finishes the file
     print(rec.summary())
 
 The queue is unbounded on purpose: blocking Zenoh's receive thread would stall the session (and with a
 1 s lease, lose it); a burst is absorbed in memory and written as fast as the disk allows.
+
+Samples the publishers still cache are delivered again to a recorder that starts (or restarts after a
+crash) and after a bus outage: a restarted recorder may write a message the previous one already wrote
+(same bytes, same `sequence`). What is neither received nor recovered becomes a gap record.
 """
 
 from __future__ import annotations
@@ -24,10 +28,12 @@ from pathlib import Path
 from typing import Callable
 
 import zenoh
+import zenoh.ext
 
 from services.recorder.config import RecorderConfig
 from services.recorder.mcap_file import PART_SUFFIX, McapFile
-from services.recorder.records import classify
+from services.recorder.gaps import GapTracker
+from services.recorder.records import Entry, classify, gap_entry
 
 log = logging.getLogger("dlo.recorder")
 _STOP = object()
@@ -44,15 +50,31 @@ class Recorder:
         self._thread = threading.Thread(target=self._run, name="recorder-writer")
         self._file: McapFile | None = None
         self._on_error: Callable[[BaseException], None] | None = None
+        self._gaps = GapTracker(settle_s=config.flush_interval_s)
+        self._gaps_lock = threading.Lock()  # Zenoh's threads report samples and misses, the writer asks what is due
 
     # -- producer side (any thread) --
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         """Zenoh subscriber callback: stamp the receive time and enqueue, nothing else."""
-        self._queue.put((time.time_ns(), str(sample.key_expr), sample.payload.to_bytes()))
+        receive_ns, key, sn = time.time_ns(), str(sample.key_expr), 0
+        info = sample.source_info
+        if info is not None and info.source_sn is not None:
+            sn = info.source_sn
+            with self._gaps_lock:
+                gap = self._gaps.seen(str(info.source_id), key, sn)
+            if gap is not None:
+                self._queue.put(gap_entry(gap, receive_ns))
+        self._queue.put((receive_ns, key, sample.payload.to_bytes(), sn))
+
+    def on_miss(self, miss: zenoh.ext.Miss) -> None:
+        """Sample-miss callback: `miss.nb` samples of `miss.source` are lost for good."""
+        log.warning("missed %d samples of %s", miss.nb, miss.source)
+        with self._gaps_lock:
+            self._gaps.missed(str(miss.source), miss.nb, time.monotonic())
 
     def ingest(self, key: str, payload: bytes, receive_ns: int | None = None) -> None:
-        self._queue.put((receive_ns or time.time_ns(), key, payload))
+        self._queue.put((receive_ns or time.time_ns(), key, payload, 0))
 
     # -- control --
 
@@ -94,8 +116,8 @@ class Recorder:
         self._file = self._open()
         log.info("rotated to %s", self._file.part_path)
 
-    def _write(self, item: tuple[int, str, bytes]) -> None:
-        entry = classify(item[1], item[2], item[0])
+    def _write(self, item: tuple[int, str, bytes, int] | Entry) -> None:
+        entry = item if isinstance(item, Entry) else classify(item[1], item[2], item[0], item[3])
         self._file.write(entry)
         self.counts[entry.topic] += 1
 
@@ -114,6 +136,10 @@ class Recorder:
                     self._write(item)
                 now = time.monotonic()
                 if now >= next_sync:
+                    with self._gaps_lock:
+                        due = self._gaps.due(now)
+                    for gap in due:
+                        self._write(gap_entry(gap, time.time_ns()))
                     self._file.sync()
                     next_sync = max(next_sync + cfg.flush_interval_s, now)
                 if self._file.age_s >= cfg.max_file_s or self._file.size_estimate_bytes >= cfg.max_file_bytes:

@@ -14,13 +14,14 @@ def record_until_stopped(recorder: Recorder, bus_config: BusConfig, stop: thread
     """Record `recorder.config.keys` until `stop` is set (or SIGINT/SIGTERM); returns the finished recorder.
 
     The liveliness token dlo/<rig>/alive/recorder appears only once the subscription is declared, so a
-    publisher that waits for it (and for a matching subscriber) loses nothing.
+    publisher that waits for it (and for a matching subscriber) loses nothing; what typed publishers put
+    before, or while the bus was down, comes from their history.
     """
     recorder.metadata["rig"] = bus_config.rig
     with run_service(NAME, bus_config, stop, announce=False) as svc:
         recorder.start(on_error=lambda _: svc.stop.set())
         try:
-            subscriber = svc.bus.subscribe_raw(recorder.config.keys, recorder.on_sample)
+            subscriber = svc.bus.subscribe_history(recorder.config.keys, recorder.on_sample, recorder.on_miss)
             svc.announce()
             svc.log.info("recording %s into %s", recorder.config.keys, recorder.current_path)
             svc.wait()
