@@ -16,6 +16,7 @@ from schemas.messages import ControllerStatus, GoalCancel, GoalOutcome, GoalResp
 from services.bus import Bus, BusConfig
 from services.bus.inbox import Inbox
 from services.bus.lifecycle import run_service, setup_logging
+from services.bus.operator import no_service, open_session
 from services.controller.config import ControlLaw, ControllerConfig
 from services.controller.validation import goal_id_of
 from services.options import bus_options
@@ -111,7 +112,7 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
 # -- operator commands -----------------------------------------------------------------------------------------
 
 def _open(bus_config: BusConfig):
-    return zenoh.open(bus_config.zenoh_config())
+    return open_session(bus_config)
 
 
 @click.group()
@@ -168,7 +169,7 @@ def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s,
       dlo goal send goals.json --index 3
       dlo goal send --positions '[[0.1, 0.0], [0.2, 0.05]]' --targets '[2, 5]'
       dlo goal send --raw '{"goal_id": "g1", "positions": [[0.1, 0.0]], "targets": [4]}'
-    Exit status: 0 accepted, 2 rejected (the reason is printed), 1 no controller answered.
+    Exit status: 0 accepted, 2 rejected (the reason is printed), 1 no controller answered, 3 no bus.
     """
     if raw is not None:
         payload, gid = raw.encode(), goal_id_of(raw.encode())
@@ -189,7 +190,7 @@ def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s,
         statuses = bus.latest(keys.CONTROLLER_STATUS)
         pub = bus.publisher(keys.GOAL)
         if not pub.wait_matched(timeout_s) or statuses.wait_for(lambda s: True, timeout_s) is None:
-            click.echo(f"no controller listens on {bus.key(keys.GOAL)} (is `dlo controller` running?)", err=True)
+            click.echo(no_service("controller", bus_config, f"no controller listens on {bus.key(keys.GOAL)}"), err=True)
             bus.undeclare_all()
             sys.exit(EXIT_FAILED)
         seen_before = statuses.value.last_response
@@ -211,12 +212,14 @@ def goal_send(goals_file, index, positions, targets, tolerance_m, time_budget_s,
 @click.option("--goal-id", default="", help="Cancel only this goal (default: whatever runs).")
 @bus_options(default_mode="client")
 def goal_cancel(goal_id, bus_config: BusConfig):
-    """Stop the running goal: the controller commands zero and reports the goal as cancelled."""
+    """Stop the running goal: the controller commands zero and reports the goal as cancelled.
+
+    Exit status: 0 sent, 1 no controller listens, 3 no bus."""
     with _open(bus_config) as session:
         bus = Bus(session, bus_config.rig)
         pub = bus.publisher(keys.GOAL_CANCEL)
         if not pub.wait_matched(3.0):
-            click.echo("no controller listens for cancels", err=True)
+            click.echo(no_service("controller", bus_config, "no controller listens for cancels"), err=True)
             bus.undeclare_all()
             sys.exit(EXIT_FAILED)
         pub.put(GoalCancel(goal_id=goal_id))
@@ -275,7 +278,7 @@ def goal_wait(goal_id, timeout_s, quiet, bus_config: BusConfig):
     """Wait for the latest goal to end; print its final task error and task time.
 
     Works also when the goal ended before this command started (from the controller's status).
-    Exit status: 0 success, 1 failure, cancellation or timeout.
+    Exit status: 0 success, 1 failure, cancellation or timeout, 3 no bus.
     """
     def progress(s: ControllerStatus) -> None:
         if not quiet:
@@ -314,6 +317,7 @@ def status(once, as_json, timeout_s, bus_config: BusConfig):
     \b
       dlo status              refreshes until Ctrl-C
       dlo status --once       one line, for scripts
+    Exit status (--once): 0 a status was printed, 1 no controller answered, 3 no bus.
     """
     with _open(bus_config) as session:
         bus = Bus(session, bus_config.rig)
@@ -328,7 +332,7 @@ def status(once, as_json, timeout_s, bus_config: BusConfig):
                 s = box.wait_for(lambda v, n=seen: box.count > n, timeout_s if once else 1.0)
                 if s is None:
                     if once:
-                        click.echo("no controller status (is `dlo controller` running?)", err=True)
+                        click.echo(no_service("controller", bus_config, "no controller status"), err=True)
                         bus.undeclare_all()
                         sys.exit(EXIT_FAILED)
                     continue

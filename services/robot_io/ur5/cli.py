@@ -9,12 +9,12 @@ from pathlib import Path
 
 import click
 import numpy as np
-import zenoh
 
 from schemas.keys import ROBOT_CLEAR
 from services.robot_io.requests_cli import home, reset
 from schemas.messages import ClearFault, RobotFault
 from services.bus import Bus, Invalid
+from services.bus.operator import no_service, open_session
 from services.options import bus_options
 from services.robot_io.ur5.config import ArmFrame, FixedEnd, TableFile, UR5Config, now_iso
 from services.robot_io.ur5.driver import RobotUnreachable, RtdeDriver
@@ -174,10 +174,10 @@ def clear(bus_config, unlock: bool, operator: str, wait_s: float):
     Examples:
       dlo robot clear                  after unlocking the protective stop on the pendant
       dlo robot clear --unlock         unlock it from here (the dashboard server), then clear
-    Exit status: 0 cleared, 1 refused (the reason is printed), 2 no robot_io answered.
+    Exit status: 0 cleared, 1 refused (the reason is printed), 2 no robot_io answered, 3 no bus.
     """
     request = ClearFault(operator=operator[:100], unlock_protective_stop=unlock)
-    with zenoh.open(bus_config.zenoh_config()) as session:
+    with open_session(bus_config) as session:
         bus = Bus(session, bus_config.rig)
         deadline = time.monotonic() + wait_s
         reply = None
@@ -186,8 +186,8 @@ def clear(bus_config, unlock: bool, operator: str, wait_s: float):
             if reply is None:
                 time.sleep(0.1)
     if reply is None:
-        click.echo(f"no robot_io answers on {ROBOT_CLEAR.on(bus_config.rig)}: is `dlo robot-io --backend ur5` running "
-                   f"on rig {bus_config.rig}?", err=True)
+        click.echo(no_service("robot-io --backend ur5", bus_config, f"no robot_io answers on {ROBOT_CLEAR.on(bus_config.rig)}"),
+                   err=True)
         raise SystemExit(2)
     if isinstance(reply, Invalid) or not isinstance(reply, RobotFault):
         click.echo(f"robot_io failed to clear: {reply.error if isinstance(reply, Invalid) else reply}", err=True)
