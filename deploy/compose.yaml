@@ -35,8 +35,9 @@ services:
     <<: *dlo-image
     command: ["dlo", "router", "--listen", "${DLO_LISTEN:-tcp/0.0.0.0:7447}"]
     ports: ["7447:7447"]
-    restart: "no"
-    x-dlo: {ready: port, on_failure: stop}
+    restart: on-failure:3
+    # every service reconnects by itself within about 0.5 s of the router's return; peers keep talking meanwhile
+    x-dlo: {ready: port, on_failure: restart, max_restarts: 3, restart_window_s: 60}
 
   recorder:
     <<: *dlo-image

@@ -42,6 +42,7 @@ def test_the_shipped_compose_file_describes_the_stack():
     assert ["--task", "3d"] == by["controller"].command[2:4] and "sim" in by["robot_io"].command
     assert all(p.environment["DLO_CONNECT"] == "tcp/127.0.0.1:9" for p in plans)
     assert by["robot_io"].supervision.on_failure == "stop" and by["estimator"].supervision.on_failure == "restart"
+    assert by["router"].supervision.on_failure == "restart"  # services reconnect by themselves
     # with no variables, the Docker defaults: services reach the router by its service name
     docker = {p.name: p for p in load_plan(DEFAULT_COMPOSE, {})}
     assert docker["controller"].environment["DLO_CONNECT"] == "tcp/router:7447"

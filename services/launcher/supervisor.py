@@ -3,7 +3,8 @@
 Each service is started with subprocess (its own process group and session, so a terminal's Ctrl-C
 reaches only the supervisor), logs to RUN_DIR/logs/<service>.log, and counts as started once it is
 ready (the router's port accepts; a service's liveliness token exists). An unexpected exit is handled
-by the service's policy: restarted (a bounded number of times), or the whole stack is stopped. Stopping
+by the service's policy: restarted (a bounded number of times), or the whole stack is stopped; a goal the
+exit interrupted gets its outcome (services/launcher/faults.py). Stopping
 goes in reverse start order: SIGTERM to the process group, SIGKILL after the grace period.
 RUN_DIR/state.json tells `dlo down` (and people) what runs.
 
@@ -27,9 +28,11 @@ from pathlib import Path
 import zenoh
 from pydantic import BaseModel, Field
 
-from schemas.keys import alive_key
+from schemas.keys import CONTROLLER_STATUS, GOAL_OUTCOME, alive_key
 from services.bus.config import BusConfig
+from services.bus.typed import Bus, Latest
 from services.launcher.compose import ServicePlan, load_plan
+from services.launcher.faults import interrupted_outcome
 
 log = logging.getLogger("dlo.launcher")
 ROOT = Path(__file__).resolve().parents[2]
@@ -133,6 +136,8 @@ class Supervisor:
         self.services = [Running(s, self.run_dir / "logs" / f"{s.name}.log") for s in services]
         self.state, self.reason = "starting", ""
         self._session: zenoh.Session | None = None
+        self._bus: Bus | None = None
+        self._status: Latest | None = None  # the controller's, for the goal an exit interrupts
 
     # -- state file ------------------------------------------------------------------------------------------
 
@@ -167,11 +172,25 @@ class Supervisor:
             return True
         if kind == "port":
             return port_open(*host_port(self.plan.endpoint))
-        if self._session is None:
+        replies = self._open_bus().session.liveliness().get(alive_key(r.plan.token, self.plan.rig), timeout=0.5)
+        return any(reply.ok is not None for reply in replies)
+
+    def _open_bus(self) -> Bus:
+        """The supervisor's own session (peer mode: it reconnects by itself after a router restart)."""
+        if self._bus is None:
             cfg = BusConfig(connect=[self.plan.endpoint], rig=self.plan.rig)
             self._session = zenoh.open(cfg.zenoh_config())
-        replies = self._session.liveliness().get(alive_key(r.plan.token, self.plan.rig), timeout=0.5)
-        return any(reply.ok is not None for reply in replies)
+            self._bus = Bus(self._session, self.plan.rig)
+            self._status = self._bus.latest(CONTROLLER_STATUS)
+        return self._bus
+
+    def _report_interrupted_goal(self, r: Running, code: int, restarting: bool) -> None:
+        if self._status is None:
+            return
+        outcome = interrupted_outcome(r.plan.name, code, restarting, self._status.value)
+        if outcome is not None:
+            log.warning("goal %r: %s", outcome.goal_id, outcome.reason)
+            self._bus.put(GOAL_OUTCOME, outcome)
 
     def _wait_ready(self, r: Running) -> str:
         """'' once ready, else why not (it exited, it took too long, or we are stopping)."""
@@ -220,14 +239,16 @@ class Supervisor:
                 self.state = "running"
                 self.save()
                 log.info("stack running on %s", self.plan.endpoint)
+                self._open_bus()
                 self._supervise()
         finally:
             if self.state not in ("failed",):
                 self.state = "stopping"
             self.save()
             if self._session is not None:
+                self._bus.undeclare_all()
                 self._session.close()
-                self._session = None
+                self._session, self._bus, self._status = None, None, None
             for r in reversed(self.services):
                 self._stop_one(r)
             if self.state != "failed":
@@ -252,10 +273,12 @@ class Supervisor:
                 now = time.monotonic()
                 r.restarts = [t for t in r.restarts if now - t < policy.restart_window_s]
                 why = f"{r.plan.name} exited with code {code} (see {r.log_path})"
+                restarting = policy.on_failure == "restart" and len(r.restarts) < policy.max_restarts
+                self._report_interrupted_goal(r, code, restarting)
                 if policy.on_failure != "restart":
                     self._fail(r, why)
                     return
-                if len(r.restarts) >= policy.max_restarts:
+                if not restarting:
                     self._fail(r, f"{why}; restarted {len(r.restarts)} times within {policy.restart_window_s:g} s")
                     return
                 log.warning("%s; restarting", why)
