@@ -9,7 +9,10 @@ Clocks:
   features of the same step; one 0.1 s step per tick, as fast as the loop runs.
 
 Whenever features, state or the estimator are missing or stale, the robot is told to hold still (wall) or
-is not stepped (sim), and the status says why. Every command is finite and within the bounds.
+is not stepped (sim), and the status says why. Every command is finite and within the bounds. An overrun
+tick (wall: its command would go out more than a period after the sample it was computed from, e.g. under
+CPU starvation) holds too rather than act on stale data. robot_io's liveliness token vanishing ends the
+goal ("robot_io lost").
 """
 
 from __future__ import annotations
@@ -79,6 +82,7 @@ class ControllerService:
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
         b.subscribe(keys.ROBOT_HOME, lambda r: self._on_robot_request("sent the robot home", r))
         b.subscribe(keys.ROBOT_RESET, lambda r: self._on_robot_request("reset the object", r))
+        b.watch_alive("robot_io", self._on_robot_io_alive)
         self._lock = threading.RLock()
         self._wake = threading.Event()
         self.run: Run | None = None
@@ -160,6 +164,12 @@ class ControllerService:
                 self._finish(False, f"cancelled: the operator {what} ({request.request_id})", phase="cancelled",
                              result="cancelled")
         self._wake.set()
+
+    def _on_robot_io_alive(self, alive: bool) -> None:
+        if not alive:
+            with self._lock:
+                self._finish(False, "robot_io lost: its liveliness token vanished (the process died or froze)")
+            self._wake.set()
 
     def _finish(self, success: bool, reason: str, phase: str | None = None, result: str | None = None) -> None:
         """End the current run (caller holds the lock) and publish its outcome."""
@@ -303,6 +313,10 @@ class ControllerService:
         """One tick of eq. 13 for a running goal."""
         try:
             r_dot, sample = self._compute(run, obs)
+            age_s = time.monotonic() - obs.received_mono_s
+            if self.cfg.clock == "wall" and r_dot is not None and age_s > self.cfg.period_s:
+                raise Hold(f"overrun: the command would act on a sample {age_s * 1000:.0f} ms old "
+                           f"(period {self.cfg.period_s * 1000:.0f} ms); holding rather than acting on stale data")
         except Hold as h:
             self._hold(run, str(h), start)
             return
