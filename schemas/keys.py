@@ -17,15 +17,20 @@ class Key:
     message: type[m.Message]
     usage: str
     reply: type[m.Message] | None = None
+    realtime: bool = False
+    """Real-time topics drop under congestion rather than block their publisher: a slow subscriber never
+    stalls a control loop (the recorder recovers what it missed from the publisher's history)."""
 
     def on(self, rig: str = DEFAULT_RIG) -> str:
         return f"dlo/{rig}/{self.suffix}"
 
 
-FEATURES_TWIN = Key("features/twin", m.FeaturePositions, "twin's ground-truth feature positions, 10 Hz or per step")
-FEATURES_VISION = Key("features/vision", m.FeaturePositions, "feature positions detected in camera frames")
-ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step")
-ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io")
+FEATURES_TWIN = Key("features/twin", m.FeaturePositions, "twin's ground-truth feature positions, 10 Hz or per step",
+                    realtime=True)
+FEATURES_VISION = Key("features/vision", m.FeaturePositions, "feature positions detected in camera frames",
+                      realtime=True)
+ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step", realtime=True)
+ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io", realtime=True)
 GOAL = Key("goal", m.GoalShape, "operator puts a goal shape here")
 GOAL_CANCEL = Key("goal/cancel", m.GoalCancel, "operator cancels the running goal")
 GOAL_RESPONSE = Key("goal/response", m.GoalResponse, "controller accepts or rejects each goal")
@@ -34,7 +39,7 @@ CONTROLLER_STATUS = Key("controller/status", m.ControllerStatus, "controller pha
 JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian request, JacobianReply back", reply=m.JacobianReply)
 JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served")
 JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent")
-CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with intrinsics and pose")
+CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with intrinsics and pose", realtime=True)
 ROBOT_FAULT = Key("robot/fault", m.RobotFault, "robot_io latched a fault (stopped until cleared), or cleared it")
 ROBOT_CLEAR = Key("robot/clear", m.ClearFault, "queryable: operator clears a latched fault, RobotFault back",
                   reply=m.RobotFault)

@@ -128,10 +128,12 @@ class Bus:
     def key(self, key: Key | str) -> str:
         return _key_str(key, self.rig)
 
-    def publisher(self, key: Key, model: type[M] | None = None, *, block: bool = True) -> TypedPublisher[M]:
-        """`block` (the default) waits rather than drops under congestion: nothing accepted is lost. Real-time
-        topics pass `block=False`: a slow subscriber then loses samples (it may recover them from the
-        publisher's history) instead of stalling the publisher's loop."""
+    def publisher(self, key: Key, model: type[M] | None = None, *, block: bool | None = None) -> TypedPublisher[M]:
+        """`block` waits rather than drops under congestion: nothing accepted is lost. By default a key's
+        publisher blocks unless the key is real-time (`Key.realtime`): a slow subscriber then loses samples
+        (it may recover them from the publisher's history) instead of stalling the publisher's loop."""
+        if block is None:
+            block = not getattr(key, "realtime", False)
         pub = TypedPublisher(self.session, self.key(key), model or key.message, block, self.history_samples)
         self._declared.append(pub)
         return pub

@@ -18,7 +18,7 @@ class CameraPublisher:
             raise ValueError(f"camera rate must be positive, got {rate_hz} Hz")
         self.camera = TwinCamera(robot, config)
         self.period_s = 1.0 / rate_hz
-        self.pub = bus.publisher(CAMERA_FRAME, block=False)  # a late frame is worth less than the control loop
+        self.pub = bus.publisher(CAMERA_FRAME)  # real-time: a late frame is worth less than the control loop
         self.seq = 0
         self._next_s: float | None = None  # simulated time the next frame is due
         self._last = None
