@@ -42,7 +42,7 @@ def test_an_overrun_tick_holds_the_robot_and_says_so(bus_config, bus):
     plant.close()
 
 
-def test_robot_io_lost_ends_the_goal_with_that_reason(bus_config, bus):
+def test_robot_io_lost_for_a_second_ends_the_goal_with_that_reason(bus_config, bus):
     plant, _ = make_plant(bus, "wall")
     token = bus.liveliness_token("robot_io")
     far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
@@ -51,6 +51,10 @@ def test_robot_io_lost_ends_the_goal_with_that_reason(bus_config, bus):
         plant.start()
         assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted
         wait_status(boxes, lambda s: s.phase == "running" and s.tick_latency_s is not None)
+        token.undeclare()  # a flap, as the controller sees it after it froze and its session reconnects
+        token = bus.liveliness_token("robot_io")
+        flapped_ns = time.time_ns()
+        wait_status(boxes, lambda s: s.stamp_ns > flapped_ns + 1.5e9 and s.phase == "running", 5)
         token.undeclare()  # as when its process dies
         outcome = boxes["outcome"].wait(lambda o: o.goal_id == "far", 5)
     assert outcome is not None and not outcome.success and outcome.reason.startswith("robot_io lost")

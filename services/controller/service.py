@@ -11,7 +11,7 @@ Clocks:
 Whenever features, state or the estimator are missing or stale, the robot is told to hold still (wall) or
 is not stepped (sim), and the status says why. Every command is finite and within the bounds. An overrun
 tick (wall: its command would go out more than a period after the sample it was computed from, e.g. under
-CPU starvation) holds too rather than act on stale data. robot_io's liveliness token vanishing ends the
+CPU starvation) holds too rather than act on stale data. robot_io's liveliness token gone for a second ends the
 goal ("robot_io lost").
 """
 
@@ -35,6 +35,10 @@ from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.step import GoalStepper, Sample
 from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
                                             parse_goal, validate_goal)
+
+
+ROBOT_IO_GRACE_S = 1.0
+"""robot_io's liveliness token gone this long ends the goal, s."""
 
 
 class Hold(Exception):
@@ -82,6 +86,7 @@ class ControllerService:
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
         b.subscribe(keys.ROBOT_HOME, lambda r: self._on_robot_request("sent the robot home", r))
         b.subscribe(keys.ROBOT_RESET, lambda r: self._on_robot_request("reset the object", r))
+        self._robot_io_lost_mono_s: float | None = None
         b.watch_alive("robot_io", self._on_robot_io_alive)
         self._lock = threading.RLock()
         self._wake = threading.Event()
@@ -166,10 +171,16 @@ class ControllerService:
         self._wake.set()
 
     def _on_robot_io_alive(self, alive: bool) -> None:
-        if not alive:
+        self._robot_io_lost_mono_s = None if alive else time.monotonic()
+
+    def _check_robot_io(self) -> None:
+        """End the goal once robot_io's token has been gone for ROBOT_IO_GRACE_S (not at once: after this
+        process froze, every token vanishes from its view until its session reconnects)."""
+        lost = self._robot_io_lost_mono_s
+        if lost is not None and time.monotonic() - lost > ROBOT_IO_GRACE_S:
             with self._lock:
-                self._finish(False, "robot_io lost: its liveliness token vanished (the process died or froze)")
-            self._wake.set()
+                self._finish(False, f"robot_io lost: its liveliness token vanished {time.monotonic() - lost:.1f} s ago "
+                                    "(the process died, froze or is cut off)")
 
     def _finish(self, success: bool, reason: str, phase: str | None = None, result: str | None = None) -> None:
         """End the current run (caller holds the lock) and publish its outcome."""
@@ -198,6 +209,7 @@ class ControllerService:
     def serve(self) -> None:
         """Tick until the service is asked to stop."""
         while not self.svc.stop.is_set():
+            self._check_robot_io()
             with self._lock:
                 run = self.run
             if self.cfg.clock == "sim":
@@ -206,7 +218,8 @@ class ControllerService:
                 self._tick_wall(run)
         with self._lock:
             if self.run is not None:
-                self._finish(False, "the controller was stopped")
+                lost = "robot_io lost, then " if self._robot_io_lost_mono_s is not None else ""
+                self._finish(False, f"{lost}the controller was stopped")
         if self.cfg.clock == "wall":
             self._publish_command(np.zeros(self.spec.n), "")
 
