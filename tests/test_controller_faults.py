@@ -3,6 +3,7 @@ with an outcome that says what happened."""
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
@@ -10,6 +11,19 @@ import numpy as np
 from schemas.messages import GoalShape
 from test_controller_service import (LinearPlant, commands_after, controller_thread, inboxes, make_plant, send,
                                      wait_status)
+
+
+@contextlib.contextmanager
+def running_far_goal(bus, bus_config, plant, **overrides):
+    """A wall-clock controller running goal "far" (out of reach) on `plant`; yields its inboxes."""
+    far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
+    boxes = inboxes(bus)
+    with controller_thread(bus_config, clock="wall", dlo_length_m=5.0, **overrides):
+        plant.start()
+        assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted
+        wait_status(boxes, lambda s: s.phase == "running" and s.tick_latency_s is not None)
+        yield boxes
+    plant.close()
 
 
 class SlowEstimatorPlant(LinearPlant):
@@ -25,13 +39,8 @@ class SlowEstimatorPlant(LinearPlant):
 def test_an_overrun_tick_holds_the_robot_and_says_so(bus_config, bus):
     x0 = np.array([[k * 0.05 - 0.2, 0.0] for k in range(8)]).reshape(-1)
     plant = SlowEstimatorPlant(bus, np.random.default_rng(0).normal(scale=0.5, size=(16, 6)), x0, "wall")
-    far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
-    boxes = inboxes(bus)
-    with controller_thread(bus_config, clock="wall", dlo_length_m=5.0, estimator_timeout_s=1.0):
-        plant.start()
-        assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted
-        running = wait_status(boxes, lambda s: s.phase == "running" and s.tick_latency_s is not None)
-        assert any(np.any(np.asarray(c.r_dot) != 0) for c in commands_after(plant, running.stamp_ns, 2))
+    with running_far_goal(bus, bus_config, plant, estimator_timeout_s=1.0) as boxes:
+        assert any(np.any(np.asarray(c.r_dot) != 0) for c in commands_after(plant, 0, 2))
         plant.delay_s = 0.15  # longer than the 0.1 s period
         held = wait_status(boxes, lambda s: s.phase == "holding" and s.reason.startswith("overrun"), 5)
         assert "stale data" in held.reason
@@ -39,18 +48,12 @@ def test_an_overrun_tick_holds_the_robot_and_says_so(bus_config, bus):
         plant.delay_s = 0.0
         back = wait_status(boxes, lambda s: s.phase == "running" and s.stamp_ns > held.stamp_ns, 5)
         assert any(np.any(np.asarray(c.r_dot) != 0) for c in commands_after(plant, back.stamp_ns, 2))
-    plant.close()
 
 
 def test_robot_io_lost_for_a_second_ends_the_goal_with_that_reason(bus_config, bus):
     plant, _ = make_plant(bus, "wall")
     token = bus.liveliness_token("robot_io")
-    far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
-    boxes = inboxes(bus)
-    with controller_thread(bus_config, clock="wall", dlo_length_m=5.0):
-        plant.start()
-        assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted
-        wait_status(boxes, lambda s: s.phase == "running" and s.tick_latency_s is not None)
+    with running_far_goal(bus, bus_config, plant) as boxes:
         token.undeclare()  # a flap, as the controller sees it after it froze and its session reconnects
         token = bus.liveliness_token("robot_io")
         flapped_ns = time.time_ns()
@@ -58,4 +61,3 @@ def test_robot_io_lost_for_a_second_ends_the_goal_with_that_reason(bus_config, b
         token.undeclare()  # as when its process dies
         outcome = boxes["outcome"].wait(lambda o: o.goal_id == "far", 5)
     assert outcome is not None and not outcome.success and outcome.reason.startswith("robot_io lost")
-    plant.close()

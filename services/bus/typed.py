@@ -176,8 +176,8 @@ class Bus:
     def subscribe_history(self, key: Key | str, on_sample: Callable[[zenoh.Sample], None],
                           on_miss: Callable[[Miss], None]):
         """As `subscribe_raw`, and also every sample the publishers still keep when this subscriber starts,
-        when a publisher appears, and after a gap (a bus outage, a congested link); `on_miss` is called,
-        before the next sample of that publisher, for samples that could not be recovered."""
+        when a publisher appears, and after a gap (a bus outage, a congested link), each publisher's in order.
+        `on_miss` gets the count of samples given up on (it may come before or after the next sample)."""
 
         def handler(sample: zenoh.Sample) -> None:
             try:
@@ -188,7 +188,7 @@ class Bus:
         def miss_handler(miss: Miss) -> None:
             try:
                 on_miss(miss)
-            except Exception:  # noqa: BLE001 - as above
+            except Exception:  # a callback must never take the subscriber down
                 log.exception("miss handler for %s failed", miss.source)
 
         sub = declare_advanced_subscriber(self.session, self.key(key), handler,
