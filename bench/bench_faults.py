@@ -102,7 +102,8 @@ class Stack:
         self.outcomes, self.responses = Inbox(), Inbox()
         self.bus.subscribe(keys.GOAL_OUTCOME, self.outcomes.add)
         # the status repeats the last outcome, for one put while this session was cut off (as `dlo goal wait`)
-        self.bus.subscribe(keys.CONTROLLER_STATUS, lambda s: s.last_outcome is not None and self.outcomes.add(s.last_outcome))
+        self.bus.subscribe(keys.CONTROLLER_STATUS,
+                           lambda s: s.last_outcome is not None and self.outcomes.add(s.last_outcome))
         self.bus.subscribe(keys.GOAL_RESPONSE, self.responses.add)
         self.state = self.bus.latest(keys.ROBOT_STATE)
         self.goal_pub = self.bus.publisher(keys.GOAL)
@@ -116,7 +117,8 @@ class Stack:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             state = read_state(self.run_dir)
-            if state and state["state"] == "running" and all(s["state"] == "running" for s in state["services"].values()):
+            services = state["services"].values() if state else ()
+            if state and state["state"] == "running" and all(s["state"] == "running" for s in services):
                 if all(self.bus.wait_alive(s, max(0.1, deadline - time.monotonic())) for s in SERVICES):
                     return
             time.sleep(0.1)
@@ -207,7 +209,8 @@ def overrun_stamps(record_dir: Path) -> list[int]:
 
 
 def gap_records(record_dir: Path) -> int:
-    return sum(1 for path in sorted(record_dir.glob("*.mcap*")) for r in read_messages(path) if r.topic.startswith(GAP_PREFIX))
+    return sum(1 for path in sorted(record_dir.glob("*.mcap*")) for r in read_messages(path)
+               if r.topic.startswith(GAP_PREFIX))
 
 
 def stop_time_s(states: list[EndEffectorState], fault_ns: int) -> tuple[bool, float | None]:
@@ -250,7 +253,8 @@ def main() -> int:
     ordered = [states[k] for k in sorted(states)]
     overruns = overrun_stamps(record_dir)
     ok = True
-    print(f"\n{'fault':22s} {'moving':6s} {'stop s':>7s} {'target':>7s} {'ratio':>6s} {'lost':>5s} {'overruns':>8s}  outcome")
+    print(f"\n{'fault':22s} {'moving':6s} {'stop s':>7s} {'target':>7s} {'ratio':>6s} {'lost':>5s} {'overruns':>8s}"
+          "  outcome")
     for t in trials:
         moving, stop_s = stop_time_s(ordered, t.fault_ns)
         lost = lost_in(states, t.start_ns, t.end_ns)
@@ -272,7 +276,8 @@ def main() -> int:
         shown = f"{stop_s:.3f}" if timed else "-"
         ratio = f"{stop_s / t.fault.must_stop:.2f}" if timed else "-"
         held = sum(1 for stamp in overruns if t.start_ns <= stamp <= t.end_ns)
-        print(f"{t.fault.name:22s} {'yes' if moving else 'no':6s} {shown:>7s} {target:>7s} {ratio:>6s} {lost:>5d} {held:>8d}  {said}"
+        print(f"{t.fault.name:22s} {'yes' if moving else 'no':6s} {shown:>7s} {target:>7s} {ratio:>6s} {lost:>5d} "
+              f"{held:>8d}  {said}"
               f"{'' if good else '   <- MISSED'}")
     total_lost = (max(states) - min(states) + 1 - len(states)) if states else -1
     print(f"\nrobot states recorded: {len(states)}, lost over the whole run: {total_lost}; "

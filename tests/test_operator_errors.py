@@ -43,5 +43,4 @@ def test_no_router_or_a_bad_endpoint_is_one_line_and_exit_3(args):
 def test_a_dead_stack_is_one_line_that_says_what_runs_not(router, args):
     code, out, err = run(*args, "--connect", router)
     assert code == 1, err
-    lines = [line for line in err.splitlines() if not line.startswith("services alive")]
-    assert len(lines) == 1 and router in lines[0] and "dlo controller" in lines[0] and "Traceback" not in err
+    assert err.count("\n") == 1 and router in err and "dlo controller" in err and "Traceback" not in err

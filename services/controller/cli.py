@@ -325,6 +325,11 @@ def status(once, as_json, timeout_s, bus_config: BusConfig):
         box.wait_for(lambda v: True, timeout_s)  # by then the peers are linked and answer for their tokens
         alive = sorted(str(r.ok.key_expr).rsplit("/", 1)[-1]
                        for r in session.liveliness().get(f"dlo/{bus_config.rig}/{keys.ALIVE}/*", timeout=1.0) if r.ok)
+        if once and box.value is None:  # a dead or half-started stack: one line, with what does run
+            running = ", ".join(alive) or "none"
+            click.echo(no_service("controller", bus_config, f"no controller status (services alive: {running})"), err=True)
+            bus.undeclare_all()
+            sys.exit(EXIT_FAILED)
         click.echo(f"services alive on rig {bus_config.rig}: {', '.join(alive) or 'none'}", err=True)
         try:
             seen = 0
