@@ -18,7 +18,7 @@ SLOW_SUBSCRIBER = textwrap.dedent("""\
     from services.bus import Bus, BusConfig
     with zenoh.open(BusConfig(connect=[sys.argv[1]]).zenoh_config()) as s:
         sub = s.declare_subscriber("dlo/sim/robot/state", zenoh.handlers.FifoChannel(1))
-        Bus(s, "sim").liveliness_token("slow")
+        token = Bus(s, "sim").liveliness_token("slow")
         sys.stdin.read()
     """)
 
@@ -31,7 +31,7 @@ def test_the_control_topics_are_real_time_and_the_others_are_not():
 def test_a_slow_subscriber_does_not_stretch_the_tick_period(router, bus):
     slow = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, router], cwd=ROOT, stdin=subprocess.PIPE)
     try:
-        assert bus.wait_alive("slow", 15.0)
+        assert bus.wait_alive("slow", 30.0)
         pub = bus.publisher(keys.ROBOT_STATE)  # as robot_io declares it
         assert pub.wait_matched(5.0)
         msg = example(EndEffectorState, 0)
