@@ -268,7 +268,7 @@ def main() -> int:
             good &= outcome is not None and outcome.success
         ok &= good
         said = "NONE (silent)" if outcome is None else \
-            f"{'succeeded' if outcome.success else 'failed'}: {outcome.reason[:70]}"
+            f"{'succeeded' if outcome.success else 'failed'}: {outcome.reason[:90]}"
         if t.fault.service == "router":
             said = "next goal " + said
         timed = stop_s is not None and t.fault.must_stop is not None
