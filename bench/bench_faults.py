@@ -39,7 +39,7 @@ from common import ROOT, free_port, verdict
 from schemas import keys
 from schemas.messages import ControllerStatus, EndEffectorState, GoalOutcome, GoalResponse
 from services.bus import Bus, BusConfig
-from services.controller.cli import Inbox
+from services.bus.inbox import Inbox
 from services.launcher.compose import DEFAULT_COMPOSE
 from services.launcher.stack import features_variables, make_plan, start_detached, stop_stack
 from services.launcher.supervisor import read_state

@@ -15,7 +15,7 @@ from conftest import free_port
 from schemas.keys import CONTROLLER_STATUS, GOAL_OUTCOME
 from schemas.messages import ControllerStatus, GoalOutcome
 from services.bus import Bus, BusConfig
-from services.controller.cli import Inbox
+from services.bus.inbox import Inbox
 from services.launcher.faults import STATUS_FRESH_S, interrupted_outcome
 from services.processes import wait_for_port
 from test_launcher import dlo, up, wait_state, write_compose

@@ -11,7 +11,8 @@ from conftest import dlo_process, free_port
 from services.bus.operator import EXIT_NO_BUS, explain_open_error
 
 TOOLS = [("status", "--once"), ("goal", "send", "--positions", "[[0.1, 0.0]]", "--targets", "[0]", "--timeout-s", "1"),
-         ("goal", "wait", "--timeout-s", "1"), ("goal", "cancel"), ("robot", "clear", "--wait-s", "0.5")]
+         ("goal", "wait", "--timeout-s", "1"), ("goal", "cancel"), ("robot", "clear", "--wait-s", "0.5"),
+         ("robot", "home", "--timeout-s", "1"), ("robot", "reset", "--timeout-s", "1")]
 
 
 def run(*args: str) -> tuple[int, str, str]:

@@ -27,6 +27,6 @@ def interrupted_outcome(service: str, exit_code: int, restarting: bool, status: 
         return None
     what = "controller restarted" if restarting else "controller lost"
     return GoalOutcome(goal_id=status.goal_id, success=False, final_error_m=status.task_error_m,
-                       elapsed_s=status.elapsed_s,
+                       elapsed_s=status.elapsed_s, result="failed", stage=status.stage,
                        reason=f"{what}: it exited with code {exit_code} while the goal was {status.phase}; "
                               "send the goal again")

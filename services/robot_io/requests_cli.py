@@ -8,12 +8,12 @@ import sys
 import uuid
 
 import click
-import zenoh
 
 from schemas.keys import ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE, Key
 from schemas.messages import RobotRequest, RobotResponse
 from services.bus import Bus, BusConfig
 from services.bus.inbox import Inbox
+from services.bus.operator import no_service, open_session
 from services.options import bus_options
 
 EXIT_DONE, EXIT_FAILED, EXIT_REFUSED = 0, 1, 2
@@ -21,14 +21,13 @@ EXIT_DONE, EXIT_FAILED, EXIT_REFUSED = 0, 1, 2
 
 def _request(key: Key, operation: str, bus_config: BusConfig, operator: str, timeout_s: float) -> None:
     request = RobotRequest(request_id=f"{operation}-{uuid.uuid4().hex[:8]}", operator=operator[:100])
-    with zenoh.open(bus_config.zenoh_config()) as session:
+    with open_session(bus_config) as session:
         bus = Bus(session, bus_config.rig)
         answers = Inbox()
         bus.subscribe(ROBOT_RESPONSE, answers.add)
         pub = bus.publisher(key)
         if not pub.wait_matched(min(timeout_s, 5.0)):
-            click.echo(f"no robot_io listens on {bus.key(key)} (is `dlo robot-io` running on rig {bus_config.rig}?)",
-                       err=True)
+            click.echo(no_service("robot-io", bus_config, f"no robot_io listens on {bus.key(key)}"), err=True)
             bus.undeclare_all()
             sys.exit(EXIT_FAILED)
         pub.put(request)
@@ -71,7 +70,7 @@ def home(bus_config: BusConfig, operator: str, timeout_s: float):
     Examples:
       dlo robot home
       dlo robot home --rig lab --connect tcp/10.0.0.2:7447
-    Exit status: 0 home reached, 1 no answer or not reached in time, 2 refused (the reason is printed).
+    Exit status: 0 home reached, 1 no answer or not reached in time, 2 refused (the reason is printed), 3 no bus.
     """
     _request(ROBOT_HOME, "home", bus_config, operator, timeout_s)
 
@@ -90,6 +89,6 @@ def reset(bus_config: BusConfig, operator: str, timeout_s: float):
     \b
     Examples:
       dlo robot reset
-    Exit status: 0 reset, 1 no answer, 2 refused (the reason is printed).
+    Exit status: 0 reset, 1 no answer, 2 refused (the reason is printed), 3 no bus.
     """
     _request(ROBOT_RESET, "reset", bus_config, operator, timeout_s)
