@@ -50,8 +50,9 @@ services:
     command: ["dlo", "router", "--listen", "${DLO_LISTEN:-tcp/0.0.0.0:7447}"]
     environment: {<<: *dlo-env, DLO_ROLE: router, DLO_INSECURE: "${DLO_INSECURE:-}"}
     ports: ["${DLO_PUBLISH:-127.0.0.1}:7447:7447"]
-    restart: "no"
-    x-dlo: {ready: port, on_failure: stop}
+    restart: on-failure:3
+    # every service reconnects by itself within about 0.5 s of the router's return; peers keep talking meanwhile
+    x-dlo: {ready: port, on_failure: restart, max_restarts: 3, restart_window_s: 60}
 
   recorder:
     <<: *dlo-image
