@@ -27,12 +27,12 @@ from services.launcher.supervisor import pid_alive, read_state
 from services.recorder.reader import message_counts
 from services.recorder.records import classify, invalid_topic
 from services.robot_io.goals import load_goals
-from services.robot_io.safety import SafetyLimits
+from services.rig_limits import twin_rig
 
 KEYS = {f"dlo/sim/{concrete_suffix(k)}": k for k in keys.ALL_KEYS}
 SERVICES = ("router", "recorder", "robot_io", "estimator", "controller")
 SPEC = task_spec("2d")
-LIMITS = SafetyLimits()
+LIMITS = twin_rig("2d")  # the stack's robot_io: the twin, task 2d
 BOUND = np.array([LIMITS.max_angular_rad_s if a else LIMITS.max_linear_m_s for a in SPEC.angular_mask])
 
 json_values = st.recursive(
