@@ -16,7 +16,7 @@ from services.bus.inbox import Inbox
 from services.bus.operator import no_service, open_session
 from services.options import bus_options
 
-EXIT_DONE, EXIT_FAILED, EXIT_REFUSED = 0, 1, 2
+EXIT_FAILED, EXIT_REFUSED = 1, 2  # 0: done; EXIT_NO_BUS (3): services/bus/operator.py
 
 
 def _request(key: Key, operation: str, bus_config: BusConfig, operator: str, timeout_s: float) -> None:
