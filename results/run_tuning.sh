@@ -2,7 +2,7 @@
 # The tuning runs behind the settings in run_all.sh, on goals never used for the reported results
 # (seed 1000 instead of 1). Each run's summary.json (its "command" field is the exact command) is kept as
 # results/tuning/<run>/summary.json; the full runs went to /tmp/tune. `.venv/bin/dlo report --runs
-# results/tuning/*` tabulates them. Run from the repository root.
+# results/tuning/*/` tabulates them. Run from the repository root.
 # Flags implied by the defaults of the time (--eta2 50, --max-step-gain 1) are spelled out: the defaults are
 # now the reported settings (services/tuned.py).
 set -e
