@@ -122,7 +122,6 @@ class GoalStepper:
         self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None
         self.track_times_s: list[float] = []
         self.track_errors_m: list[float] = []
-        self._first = True
 
     @property
     def tracking(self) -> bool:
@@ -145,8 +144,7 @@ class GoalStepper:
 
     def command(self, sample: Sample, jacobian: np.ndarray, elapsed_s: float) -> np.ndarray:
         """ṙ (n,) of this tick's stage: a manoeuvre or eq. 13 on Ĵᶜ; ValueError from the law."""
-        if self._first:
-            self._first = False
+        if not self.stage:  # the first tick
             self._begin(sample, elapsed_s)
         r_dot = None
         if self.stage == "crossing":
@@ -180,13 +178,11 @@ class GoalStepper:
         """The first stage, from the goal's shape and the one the object is in."""
         if self.planar and self.whole:
             self.goal_side = self._side(self.goal.desired, sample)
-        if self.planar and self.cfg.crossing.enabled:
-            goal_side = self.goal_side
-            if goal_side and self._side(sample.positions, sample) == -goal_side:
-                self._plan_manoeuvre("crossing", sample, elapsed_s,
-                                     f"the object bulges to the {_SIDES[-goal_side]} of its chord, the goal to the "
-                                     f"{_SIDES[goal_side]}: snapping it through")
-                return
+        side = self.goal_side
+        if self.planar and self.cfg.crossing.enabled and side and self._side(sample.positions, sample) == -side:
+            self._plan_manoeuvre("crossing", sample, elapsed_s, f"the object bulges to the {_SIDES[-side]} of its "
+                                                                f"chord, the goal to the {_SIDES[side]}: snapping it through")
+            return
         self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
 
     def _plan_manoeuvre(self, stage: str, sample: Sample, elapsed_s: float, reason: str) -> None:
@@ -221,8 +217,9 @@ class GoalStepper:
         return np.clip(r_dot, -self.bounds, self.bounds)
 
     def _track(self, sample: Sample, jacobian: np.ndarray, elapsed_s: float) -> np.ndarray:
+        delta = self.task_error(sample)
         self.track_times_s.append(elapsed_s)
-        self.track_errors_m.append(task_error_norm(self.task_error(sample)))
+        self.track_errors_m.append(task_error_norm(delta))
         stuck = self.cfg.stuck
         if self.recoveries < stuck.max_recoveries and (self.planar or self.whole):
             why = stuck_reason(self.track_times_s, self.track_errors_m, self.goal.tolerance_m, stuck)
@@ -239,7 +236,7 @@ class GoalStepper:
                 r_dot = self._recover(sample, elapsed_s)
                 if r_dot is not None:
                     return r_dot
-        return self.cfg.law.command(self.task, jacobian, self.task_error(sample))
+        return self.cfg.law.command(self.task, jacobian, delta)
 
     def _recover(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
         """ṙ of the recovery under way, or None once it is over (the next stage has been entered)."""

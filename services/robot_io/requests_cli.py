@@ -51,12 +51,13 @@ def _request(key: Key, operation: str, bus_config: BusConfig, operator: str, tim
     click.echo(final.reason or f"{operation} done")
 
 
-_operator = click.option("--operator", default=lambda: os.environ.get("USER", ""), help="Your name, for the record.")
+def _request_command(func):
+    """A `dlo robot` request command: the operator tools' bus options and the operator's name."""
+    func = click.option("--operator", default=lambda: os.environ.get("USER", ""), help="Your name, for the record.")(func)
+    return click.command()(bus_options(default_mode="client")(func))
 
 
-@click.command()
-@bus_options(default_mode="client")
-@_operator
+@_request_command
 @click.option("--timeout-s", type=click.FloatRange(0.1, 600.0), default=90.0, show_default=True,
               help="How long to wait for the ends to get home, s.")
 def home(bus_config: BusConfig, operator: str, timeout_s: float):
@@ -75,9 +76,7 @@ def home(bus_config: BusConfig, operator: str, timeout_s: float):
     _request(ROBOT_HOME, "home", bus_config, operator, timeout_s)
 
 
-@click.command()
-@bus_options(default_mode="client")
-@_operator
+@_request_command
 @click.option("--timeout-s", type=click.FloatRange(0.1, 60.0), default=10.0, show_default=True,
               help="How long to wait for the answer, s.")
 def reset(bus_config: BusConfig, operator: str, timeout_s: float):
