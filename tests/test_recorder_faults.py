@@ -48,6 +48,9 @@ def test_a_recorder_killed_and_restarted_records_every_message(router, bus, tmp_
         try:
             assert bus.wait_alive("recorder", 15.0)
             publish(pub, range(40, 50))
+            # the history comes once the new recorder has discovered this publisher: wait for it to be written
+            # (flushed every second) before stopping, rather than stop at once and hope it was in time
+            wait_until(lambda: {m["seq"] for m in recorded(out, ROBOT_STATE.on())} >= set(range(50)), 15.0)
         finally:
             assert stop_process(second) == 0
     finally:
