@@ -131,7 +131,7 @@ class GoalOutcome(Message):
     reason: str = Field("", max_length=1000)
     result: Literal["succeeded", "failed", "preempted", "cancelled"] | None = Field(
         None, description="how it ended: preempted by a newer goal, cancelled by an operator (or a robot home/reset)")
-    stage: str = Field("", max_length=20, description="the stage it ended in (crossing, start, tracking, recovering)")
+    stage: str = Field("", max_length=20, description="the stage it ended in (crossing, approach, start, tracking, recovering)")
     recoveries: int = Field(0, ge=0, description="how often the controller tried to recover from a stuck error")
 
 
@@ -209,9 +209,10 @@ class ControllerStatus(Message):
     tick_period_s: Finite | None = Field(None, description="time since the previous tick, s")
     tick_latency_s: Finite | None = Field(None, description="newest state sample to command, s")
     reason: str = Field("", max_length=1000, description="why it holds or stopped")
-    stage: Literal["", "crossing", "start", "tracking", "recovering"] = Field(
-        "", description="while running: crossing (snapping a planar object to the goal's side), start (bending "
-                        "toward the goal's chord pose), tracking (eq. 13), recovering (after a stuck error)")
+    stage: Literal["", "crossing", "approach", "start", "tracking", "recovering"] = Field(
+        "", description="while running: crossing (snapping a planar object to the goal's side), approach (driving "
+                        "the ends to the poses the goal's shape implies), start (bending a straight object toward the "
+                        "goal's chord pose), tracking (eq. 13), recovering (after a stuck error)")
     stage_reason: str = Field("", max_length=1000, description="why the goal is in that stage")
     last_outcome: GoalOutcome | None = None
     last_response: GoalResponse | None = Field(

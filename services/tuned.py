@@ -23,7 +23,8 @@ def _planar(task: str) -> bool:
 def controller_settings(task: str) -> dict:
     """Fields of ControllerConfig (nested as dicts) for `task`."""
     planar = _planar(task)
-    return {"start": {"enabled": planar}, "crossing": {"enabled": planar}, "stuck": {"enabled": True},
+    return {"start": {"enabled": planar}, "crossing": {"enabled": planar}, "approach": {"enabled": planar},
+            "stuck": {"enabled": True},
             "refusals": {"enabled": True},
             "online_below_m": 0.1 if planar else None, "law": {"pinv_damping": 0.0 if planar else 0.02}}
 

@@ -1,5 +1,6 @@
 """Goals from whatever shape the object is in: which side of its chord a shape bulges to, the object's
-turning, stuck detection, the end poses a shape implies, and the branch crossing on the twin."""
+turning, stuck detection, the end poses a shape implies, the approach to them, and the branch crossing on
+the twin."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
+from services.controller.approach import is_bent
 from services.controller.crossing import Crossing, crossing_targets, side_of_chord, turning_rad
 from services.controller.start_phase import ChordPose, StartPhase, start_velocity
 from services.controller.stuck import StuckCheck, stalled, stuck_reason
@@ -15,7 +17,7 @@ from services.experiment.runner import run_case, run_sequence
 from services.robot_io.goals import GoalsFile, make_goals
 from services.robot_io.kinematics import quat_from_yaw, x_axis
 from services.robot_io.parallel import cached_twin
-from services.robot_io.pose_servo import shape_end_poses
+from services.robot_io.pose_servo import end_poses_reached, shape_end_poses
 from services.robot_io.twin.catalogue import resolve_one
 
 SPEC = task_spec("2d")
@@ -133,7 +135,38 @@ def test_a_goal_on_the_other_branch_is_reached_from_a_bent_start(planar_goals):
     case = run_case(EvalConfig.build("2d", "ours-offline"), gf, 0, from_start=False)
     assert case["crossed"] and case["stages"][0][1] == "crossing"
     assert case["success"] and case["same_side"], case["reason"]
-    assert [name for _, name in case["stages"]][:3] == ["crossing", "start", "tracking"]
+    # across, the object is bent to the goal's side: its ends go to the poses the goal implies, then eq. 13
+    assert [name for _, name in case["stages"]][:3] == ["crossing", "approach", "tracking"]
+
+
+def test_an_object_bent_to_the_goals_side_approaches_the_goals_end_poses(planar_goals):
+    gf = planar_goals
+    L = gf.object.length_m
+    goal_side = side_of_chord(np.array(gf.goals[0].positions), L, 0.01)
+    for approach, first in ((True, "approach"), (False, "start")):
+        bend_twin(gf, goal_side)
+        cfg = EvalConfig.build("2d", "ours-offline", controller={"approach": {"enabled": approach}})
+        case = run_case(cfg, gf, 0, from_start=False)
+        assert [name for _, name in case["stages"]][:2] == [first, "tracking"]
+        assert case["success"], case["reason"]
+        if approach:  # the goal's end poses were reached before eq. 13 took over (not the 8 s timeout)
+            assert case["stages"][1][0] < cfg.controller.approach.max_s
+
+
+def test_end_poses_count_as_reached_on_the_ends_the_task_moves():
+    spec = task_spec("real2d")  # end 1 is fixed: however far it is from its goal pose, only end 0 counts
+    ends = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    quat = quat_from_yaw(np.zeros(2))
+    goal = np.array([[0.005, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    assert end_poses_reached(spec, ends, quat, goal, quat, 0.01, 0.1)
+    assert not end_poses_reached(SPEC, ends, quat, goal, quat, 0.01, 0.1)
+    assert not end_poses_reached(spec, ends, quat_from_yaw(np.array([0.2, 0.0])), goal, quat, 0.01, 0.1)
+
+
+def test_a_shape_counts_as_bent_when_a_feature_leaves_the_chord_by_the_threshold():
+    assert is_bent(arc(+1, sag_m=0.05), 0.55, 0.05)           # 5 cm off a chord, over 0.05 × 0.55 m
+    assert not is_bent(arc(+1, sag_m=0.02), 0.55, 0.05)
+    assert not is_bent(arc(+1, sag_m=0.0), 0.55, 0.05)
 
 
 def test_a_sequence_starts_straight_then_goes_on_from_where_each_goal_ended(planar_goals, tmp_path):

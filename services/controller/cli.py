@@ -48,6 +48,9 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 @click.option("--crossing/--no-crossing", default=None,
               help="Planar tasks: snap the object to the goal's side of its chord first (default: as --config, else on "
                    "for planar tasks).")
+@click.option("--approach/--no-approach", default=None,
+              help="Planar tasks: drive the ends to the poses the goal's shape implies when the object is bent to the "
+                   "goal's side, instead of the start phase (default: as --config, else on for planar tasks).")
 @click.option("--recovery/--no-recovery", default=None,
               help="Recover when the error stops falling far from the goal (default: as --config, else on).")
 @click.option("--stop-when", type=click.Choice(["settled", "budget"]), default="settled", show_default=True,
@@ -63,7 +66,7 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
                    "the flags above win.")
 @bus_options
 def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, crossing,
-               recovery, stop_when,
+               approach, recovery, stop_when,
                dlo_length_m, dlo_name, dlo_seed, workspace, config_path, bus_config: BusConfig):
     """Run the shape controller at 10 Hz: ṙ = −α Ĵ⁺ Δx towards the goals put on dlo/<rig>/goal (eq. 13).
 
@@ -86,7 +89,8 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
     law = {**base["law"], "alpha": alpha, "max_linear_m_s": max_linear_m_s, "max_angular_rad_s": max_angular_rad_s}
     cfg = {**base, "task": task, "clock": clock, "features_source": features_source, "law": law,
            "online": not offline, "stop_when": stop_when}
-    for field, flag in (("start", start_phase), ("crossing", crossing), ("stuck", recovery)):
+    for field, flag in (("start", start_phase), ("crossing", crossing), ("approach", approach),
+                        ("stuck", recovery)):
         if flag is not None:
             cfg[field] = {**base[field], "enabled": flag}
     if dlo_length_m is None and (dlo_name is not None or dlo_seed is not None):

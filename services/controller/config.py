@@ -9,6 +9,7 @@ from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName, TaskSpec
 from services.controller.control_law import axis_limits, control_velocity
+from services.controller.approach import Approach
 from services.controller.crossing import Crossing
 from services.controller.start_phase import StartPhase
 from services.controller.stuck import StuckCheck
@@ -59,6 +60,8 @@ class ControllerConfig(BaseModel):
                               description="planar tasks: bend toward the goal's branch before eq. 13 (off by default)")
     crossing: Crossing = Field(default_factory=Crossing,
                                description="planar tasks: snap the object to the goal's side of its chord first (off by default)")
+    approach: Approach = Field(default_factory=Approach,
+                               description="drive the ends to the poses the goal's shape implies (planar: off by default)")
     stuck: StuckCheck = Field(default_factory=StuckCheck,
                               description="recover when eq. 13 stops making progress far from the goal (off by default)")
     refusals: Refusals = Field(default_factory=Refusals, description="after a refused step (off by default)")

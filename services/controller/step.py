@@ -25,13 +25,13 @@ from schemas.messages import JacobianRequest, Transition
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.controller.control_law import bound_velocity
-from services.robot_io.pose_servo import pose_velocity, shape_end_poses
+from services.controller.approach import is_bent
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
 from services.controller.scoring import target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity
 from services.controller.stuck import stuck_reason
 from services.controller.validation import ValidGoal, observed_length_m
-from services.robot_io.kinematics import quat_conjugate, quat_multiply, rotvec_from_quat
+from services.robot_io.pose_servo import end_poses_reached, pose_velocity, shape_end_poses
 
 _SIDES = {1: "left", -1: "right"}
 
@@ -92,11 +92,12 @@ class GoalStepper:
     """The per-goal decisions: what to ask the estimator, what to command, and which stage the goal is in.
 
     Stages, in order: `crossing` (planar: the object is on the other side of its chord from the goal and
-    is snapped through, services/controller/crossing.py), `start` (planar: bend toward the goal's chord
-    pose, start_phase.py), `tracking` (eq. 13). While tracking, an error that stops falling far from
-    the goal (stuck.py) starts `recovering`: in planar tasks the crossing manoeuvre toward the goal's
-    side, then the start phase again; in 3D the ends go to the poses the goal's shape implies
-    (pose_servo.py), then eq. 13 again."""
+    is snapped through, services/controller/crossing.py), then `approach` (the ends go to the poses the
+    goal's shape implies, approach.py; planar: when enabled and the object is bent to the goal's side)
+    or `start` (planar: a straight object is bent toward the goal's chord pose, start_phase.py), then
+    `tracking` (eq. 13). While tracking, an error that stops falling far from the goal (stuck.py) starts
+    `recovering`: in planar tasks the crossing manoeuvre toward the goal's side, then the approach or the
+    start phase again; in 3D the approach, then eq. 13 again."""
 
     def __init__(self, task: TaskSpec, cfg: ControllerConfig, goal: ValidGoal, m: int | None = None,
                  length_m: float | None = None):
@@ -119,7 +120,7 @@ class GoalStepper:
         self.stage_reason = ""
         self.stage_since_s: float | None = None
         self.manoeuvre: list[tuple[ChordPose, bool]] = []  # chord poses to go through, and whether to unwind loops
-        self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None
+        self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None  # of the approach under way
         self.track_times_s: list[float] = []
         self.track_errors_m: list[float] = []
 
@@ -151,6 +152,8 @@ class GoalStepper:
             r_dot = self._manoeuvre(sample, elapsed_s)
         elif self.stage == "recovering":
             r_dot = self._recover(sample, elapsed_s)
+        if r_dot is None and self.stage == "approach":
+            r_dot = self._approach(sample, elapsed_s)
         if r_dot is None and self.stage == "start":
             r_dot = self._start(sample, elapsed_s)
         if r_dot is None:
@@ -183,7 +186,21 @@ class GoalStepper:
             self._plan_manoeuvre("crossing", sample, elapsed_s, f"the object bulges to the {_SIDES[-side]} of its "
                                                                 f"chord, the goal to the {_SIDES[side]}: snapping it through")
             return
-        self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
+        self._after_manoeuvre(sample, elapsed_s)
+
+    def _after_manoeuvre(self, sample: Sample, elapsed_s: float) -> None:
+        """The approach when it applies (planar: the object is bent, not straight); else the start phase or eq. 13."""
+        approach = self.cfg.approach
+        if (self.planar and approach.enabled and self.whole
+                and is_bent(sample.positions, self._length(sample), approach.min_bend)):
+            self._begin_approach(sample, elapsed_s, "the object is bent: driving the ends to the poses the goal's "
+                                                    "shape implies", "approach")
+        else:
+            self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
+
+    def _begin_approach(self, sample: Sample, elapsed_s: float, reason: str, stage: str) -> None:
+        self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
+        self._enter(stage, elapsed_s, reason)
 
     def _plan_manoeuvre(self, stage: str, sample: Sample, elapsed_s: float, reason: str) -> None:
         stretch, flip = crossing_targets(self.goal_side, self._length(sample), self.cfg.crossing)
@@ -204,7 +221,7 @@ class GoalStepper:
                 return np.clip(r_dot, -self.bounds, self.bounds)
             self.manoeuvre.pop(0)
         self.manoeuvre = []
-        self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
+        self._after_manoeuvre(sample, elapsed_s)
         return None
 
     def _start(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
@@ -230,9 +247,8 @@ class GoalStepper:
                     self._plan_manoeuvre("recovering", sample, elapsed_s,
                                          f"{why}: straightening it and snapping it to the goal's side ({count})")
                 else:
-                    self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
-                    self._enter("recovering", elapsed_s, f"{why}: moving the ends to the poses the goal's shape "
-                                                         f"implies ({count})")
+                    self._begin_approach(sample, elapsed_s, f"{why}: moving the ends to the poses the goal's "
+                                                            f"shape implies ({count})", "recovering")
                 r_dot = self._recover(sample, elapsed_s)
                 if r_dot is not None:
                     return r_dot
@@ -242,15 +258,17 @@ class GoalStepper:
         """ṙ of the recovery under way, or None once it is over (the next stage has been entered)."""
         if self.planar:
             return self._manoeuvre(sample, elapsed_s)
+        return self._approach(sample, elapsed_s)
+
+    def _approach(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
+        """ṙ toward the end poses of the goal's shape, or None once they are reached (eq. 13 from then on)."""
+        cfg = self.cfg.approach
         pos, quat = self.end_pose_target
-        stuck = self.cfg.stuck
-        near = (np.linalg.norm(pos - sample.ends_pos, axis=1).max() < stuck.end_pose_done_m
-                and np.abs(rotvec_from_quat(quat_multiply(quat, quat_conjugate(sample.ends_quat)))).max()
-                < stuck.end_pose_done_rad)
-        if near or elapsed_s - self.stage_since_s >= stuck.end_pose_max_s - 1e-9:
+        if (end_poses_reached(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.done_m, cfg.done_rad)
+                or elapsed_s - self.stage_since_s >= cfg.max_s - 1e-9):
             self._enter("tracking", elapsed_s)
             return None
-        return pose_velocity(self.task, sample.ends_pos, sample.ends_quat, pos, quat, stuck.end_pose_servo)
+        return pose_velocity(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.servo)
 
     def _avoid_refused(self, sample: Sample, r_dot: np.ndarray, elapsed_s: float) -> np.ndarray:
         cfg = self.cfg.refusals

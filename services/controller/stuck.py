@@ -11,8 +11,6 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, Field
 
-from services.robot_io.pose_servo import PoseServo
-
 
 class StuckCheck(BaseModel):
     """When eq. 13 counts as stuck, and how often the controller tries to recover from it."""
@@ -22,11 +20,6 @@ class StuckCheck(BaseModel):
     min_drop: float = Field(0.1, gt=0, lt=1, description="by at least this share of its earlier best")
     above_tolerance: float = Field(1.0, gt=0, description="only while the error is over this × the goal's tolerance")
     max_recoveries: int = Field(2, ge=0, description="recoveries per goal; after that eq. 13 runs to the end")
-    end_pose_servo: PoseServo = Field(default_factory=PoseServo,
-                                      description="3D: how the ends are driven to the poses the goal's shape implies")
-    end_pose_max_s: float = Field(8.0, gt=0, description="3D: that drive ends after this long at the latest, s")
-    end_pose_done_m: float = Field(0.01, gt=0, description="3D: ends within this of those positions, m ...")
-    end_pose_done_rad: float = Field(0.1, gt=0, description="... and orientations, rad, end the drive")
 
 
 def stalled(times_s: np.ndarray, errors_m: np.ndarray, window_s: float, min_drop: float) -> bool:

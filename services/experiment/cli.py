@@ -96,6 +96,9 @@ def parameter_options(func):
               help="Bend toward the goal's branch before eq. 13 [on for planar tasks].")
 @click.option("--crossing/--no-crossing", default=None,
               help="Snap a planar object to the goal's side of its chord before the start phase [on for planar tasks].")
+@click.option("--approach/--no-approach", default=None,
+              help="Planar: drive the ends to the poses the goal's shape implies when the object is bent to the "
+                   "goal's side, instead of the start phase [on for planar tasks].")
 @click.option("--recovery/--no-recovery", default=None,
               help="Recover when the error stops falling far from the goal [on].")
 @parameter_options
@@ -103,7 +106,7 @@ def parameter_options(func):
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequence, via_bus, model_path, start_phase,
-                 crossing, recovery, config_path, quiet, **params):
+                 crossing, approach, recovery, config_path, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
     the object) for 30 s of sim time at 10 Hz, and score it the paper's way (success: final task error under 5 cm; averages over the successful cases).
 
@@ -132,6 +135,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequenc
     for opt, path, _, _ in PARAMETERS:
         _set(over, path, params[path.replace(".", "__")])
     _set(over, "controller.crossing.enabled", crossing)
+    _set(over, "controller.approach.enabled", approach)
     _set(over, "controller.stuck.enabled", recovery)
     fields = merged(base, over)
     fields.pop("task", None), fields.pop("method", None)

@@ -1,10 +1,11 @@
 """Drive the ends to given poses, and the end poses a desired shape implies.
 
-Two users: the replay reference of the experiments (the goal's recorded end poses, no shape feedback),
-and the controller's recovery in 3D (services/controller/step.py), which has only the desired features:
-`shape_end_poses` places each end one feature gap beyond the first (last) feature, along the shape's
-tangent there. Under gravity the equilibrium of a spatial object is essentially unique for given end
-poses, so bringing the ends near the ones the goal implies puts the object back into eq. 13's reach.
+Three users: the replay reference of the experiments (the goal's recorded end poses, no shape feedback),
+`dlo robot home` (the rig's home pose), and the controller's approach (services/controller/approach.py),
+which has only the desired features: `shape_end_poses` places each end one feature gap beyond the first
+(last) feature, along the shape's tangent there. Under gravity the equilibrium of a spatial object is
+essentially unique for given end poses, so bringing the ends near the ones the goal implies puts the
+object back into eq. 13's reach.
 Pure NumPy.
 """
 
@@ -35,6 +36,16 @@ def pose_velocity(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, g
     twists[:, 3:] = cfg.gain_1_s * rotvec_from_quat(err)
     r_dot = task_vector(task, twists)
     return bound_velocity(r_dot, axis_limits(task, cfg.max_linear_m_s, cfg.max_angular_rad_s))
+
+
+def end_poses_reached(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, goal_pos: np.ndarray,
+                      goal_quat: np.ndarray, done_m: float, done_rad: float) -> bool:
+    """True when every end the task moves is within `done_m` of its goal position and each component of
+    its rotation error is under `done_rad` (a fixed end is not asked to get anywhere)."""
+    movable = np.array([bool(axes) for axes in task.end_axes])
+    dist = np.linalg.norm(np.asarray(goal_pos, float) - np.asarray(ends_pos, float), axis=1)
+    err = quat_multiply(np.asarray(goal_quat, float), quat_conjugate(np.asarray(ends_quat, float)))
+    return bool(dist[movable].max() < done_m and np.abs(rotvec_from_quat(err)[movable]).max() < done_rad)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -33,8 +33,7 @@ from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
 from services.robot_io.command_gate import CommandGate
-from services.robot_io.kinematics import quat_conjugate, quat_multiply, rotvec_from_quat
-from services.robot_io.pose_servo import PoseServo, pose_velocity
+from services.robot_io.pose_servo import PoseServo, end_poses_reached, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 
 log = logging.getLogger("dlo.robot_io")
@@ -67,10 +66,8 @@ class Homing:
 
     def velocity(self, robot: Robot, state: RobotState) -> np.ndarray | None:
         """ṙ of the next step, or None once home is reached."""
-        pos_err = np.linalg.norm(self.pos - state.ends_pos, axis=1)
-        rot_err = np.linalg.norm(rotvec_from_quat(quat_multiply(self.quat, quat_conjugate(state.ends_quat))), axis=1)
-        movable = np.array([bool(axes) for axes in robot.task.end_axes])
-        if np.all(pos_err[movable] < self.cfg.home_done_m) and np.all(rot_err[movable] < self.cfg.home_done_rad):
+        if end_poses_reached(robot.task, state.ends_pos, state.ends_quat, self.pos, self.quat, self.cfg.home_done_m,
+                             self.cfg.home_done_rad):
             return None
         return pose_velocity(robot.task, state.ends_pos, state.ends_quat, self.pos, self.quat, self.cfg.home_servo)
 
