@@ -243,3 +243,12 @@ def test_online_update_learns_with_length_scaled_columns():
     errors = [np.linalg.norm(est.jacobian(x[i], p[i], q[i], range(8)) @ r_dots[i] - (J_true @ r_dots[i]).ravel())
               / np.linalg.norm(J_true @ r_dots[i]) for i in range(500, 600)]
     assert np.mean(errors) < 0.35
+
+
+def test_the_papers_plain_law_survives_the_json_an_eval_sends_its_workers():
+    from services.experiment.config import EvalConfig
+
+    cfg = EvalConfig.build("2d", "ours", online={"max_step_gain": float("inf")})
+    again = EvalConfig.model_validate_json(cfg.model_dump_json())
+    assert again.online.max_step_gain == float("inf")
+    assert again == cfg

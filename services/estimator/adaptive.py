@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.tasks import task_spec
 from services.estimator import core
@@ -24,6 +24,9 @@ from services.estimator.model import RBFNModel, load_checkpoint, shipped_model_p
 
 class OnlineConfig(BaseModel):
     """Online learning (eq. 14). Defaults: the paper's simulation values and the planning findings."""
+
+    # inf (max_step_gain: the paper's plain law) survives JSON as Infinity, not as null
+    model_config = ConfigDict(ser_json_inf_nan="constants")
 
     enabled: bool = Field(True, description="false: `update` never changes the weights (offline model only)")
     eta1: float = Field(1e-3, ge=0, description="η1, gain of the task-error term Δx")
