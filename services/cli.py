@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "demo": "services.launcher.cli:demo",
     "eval": "services.experiment.cli:eval_command",
     "report": "services.experiment.cli:report_command",
+    "sweep": "services.experiment.sweep_cli:sweep",
     "vision": "services.vision.cli:vision",
     "calibrate": "services.vision.cli:calibrate",
 }

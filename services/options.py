@@ -10,6 +10,13 @@ import click
 from services.bus.config import DEFAULT_CONNECT, BusConfig, stack_role_file
 
 
+ray_option = click.option(
+    "--ray", "ray_address", metavar="ADDRESS", default=None,
+    help="Run the jobs on a Ray cluster instead of local processes: local (start one on this machine with "
+         "--workers CPUs), auto (join this machine's cluster) or ray://host:port. Same seeds, same results. "
+         "Needs pip install 'dlo[ray]'.")
+
+
 def given(name: str) -> bool:
     """Whether option `name` of the running command came from the command line or its environment variable."""
     source = click.get_current_context().get_parameter_source(name)

@@ -12,6 +12,7 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
+from services.options import ray_option
 from services.tuned import merged
 
 
@@ -83,6 +84,7 @@ def parameter_options(func):
               help="Directory for cases.jsonl, summary.json, table.md, errors.png.")
 @click.option("--cases", "cases_text", default=None, help="Subset: N (the first N), a-b, or i,j,k. Default: all.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
+@ray_option
 @click.option("--sequence", is_flag=True,
               help="Run the cases one after another on one object, each from where the last one ended (an operator's "
                    "session: no reset between goals); the first from the straight start. One process: --workers is "
@@ -105,7 +107,7 @@ def parameter_options(func):
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequence, via_bus, model_path, start_phase,
+def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, model_path, start_phase,
                  crossing, approach, recovery, config_path, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
     the object) for 30 s of sim time at 10 Hz, and score it the paper's way (success: final task error under 5 cm; averages over the successful cases).
@@ -161,6 +163,9 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequenc
         try:
             if sequence and via_bus:
                 raise click.BadParameter("--sequence runs in process; --via-bus is not for it", param_hint="--sequence")
+            if ray_address and (sequence or via_bus):
+                raise click.BadParameter("--sequence and --via-bus run one case after the other here; --ray is for "
+                                         "independent cases", param_hint="--ray")
             if sequence:
                 cases = run_sequence(cfg, goals_path, indices, on_case)
             elif via_bus:
@@ -168,7 +173,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, sequenc
 
                 cases = run_cases_via_bus(cfg, goals_path, indices, on_case, log_dir=out_dir / "logs")
             else:
-                cases = run_cases(cfg, goals_path, indices, workers, on_case)
+                cases = run_cases(cfg, goals_path, indices, workers, on_case, ray=ray_address)
         except (ValueError, FileNotFoundError) as e:
             raise click.ClickException(str(e)) from None
     wall = time.perf_counter() - started

@@ -209,11 +209,12 @@ def run_sequence(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int]
 
 
 def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], workers: int = 1,
-              on_case: Callable[[dict], None] = lambda case: None) -> list[dict]:
-    """Every case of `indices`, on `workers` spawned processes (1: here), ordered by index."""
-    jobs = [(cfg.model_dump_json(), str(goals_path), int(i)) for i in indices]
+              on_case: Callable[[dict], None] = lambda case: None, ray: str | None = None) -> list[dict]:
+    """Every case of `indices`, on `workers` spawned processes (1: here) or on the Ray cluster `ray`,
+    ordered by index."""
+    jobs = [(cfg.model_dump_json(), str(Path(goals_path).resolve()), int(i)) for i in indices]
     cases = []
-    for case in imap_spawn(_case_job, jobs, workers):
+    for case in imap_spawn(_case_job, jobs, workers, ray):
         on_case(case)
         cases.append(case)
     return sorted(cases, key=lambda c: c["index"])

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options
+from services.options import bus_options, ray_option
 from services.robot_io.options import dlo_options
 
 TASK = click.Choice(list(TASKS))
@@ -73,13 +73,14 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts,
 @click.option("--samples-per-dlo", type=click.IntRange(1), default=3000, show_default=True)
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Same seed, same data.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
+@ray_option
 @click.option("--episode-steps", type=click.IntRange(1), default=300, show_default=True,
               help="Control steps (0.1 s) from each straight start.")
 @click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Output .npz (written under a .part name and renamed when complete).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def collect(task, dlos, samples_per_dlo, seed, workers, episode_steps, m, out, quiet):
+def collect(task, dlos, samples_per_dlo, seed, workers, ray_address, episode_steps, m, out, quiet):
     """Random end motions on the twin, recorded at 10 Hz, into a dataset for `dlo train`.
 
     \b
@@ -96,7 +97,7 @@ def collect(task, dlos, samples_per_dlo, seed, workers, episode_steps, m, out, q
     cfg = CollectConfig(task=task, samples_per_dlo=samples_per_dlo, seed=seed, workers=workers,
                         episode_steps=episode_steps, features=m)
     started = time.perf_counter()
-    ds = run(cfg, dlos, out, progress=not quiet, command=shlex.join(["dlo", "collect", *sys.argv[2:]]))
+    ds = run(cfg, dlos, out, progress=not quiet, command=shlex.join(["dlo", "collect", *sys.argv[2:]]), ray=ray_address)
     problems = check_dataset(ds)
     click.echo(f"{out}: {len(ds)} samples of {len(dlos)} object(s) in {time.perf_counter() - started:.1f} s"
                + ("" if not problems else "; PROBLEMS: " + "; ".join(problems)))

@@ -88,15 +88,16 @@ def _run_unit(job: tuple) -> tuple[int, dict[str, np.ndarray]]:
 
 
 def collect(cfg: CollectConfig, objects: list[DLOParams], out: str | Path | None = None, progress: bool = True,
-            command: str = "") -> Dataset:
-    """Collect `samples_per_dlo` samples of each object; write `out` (atomically) when given."""
+            command: str = "", ray: str | None = None) -> Dataset:
+    """Collect `samples_per_dlo` samples of each object; write `out` (atomically) when given. `ray`: run the
+    episodes on that Ray cluster (services/robot_io/ray_pool.py) instead of `cfg.workers` local processes."""
     units = work_units(len(objects), cfg.samples_per_dlo, cfg.episode_steps)
     cfg_json = cfg.model_dump_json()
     jobs = [(i, cfg_json, objects[o].model_dump_json(), o, ep, n) for i, (o, ep, n) in enumerate(units)]
     started = time.perf_counter()
     with tqdm(total=len(objects) * cfg.samples_per_dlo, unit="sample", disable=not progress,
               desc=f"collect {cfg.task}") as bar:
-        parts = ordered(imap_spawn(_run_unit, jobs, cfg.workers), len(jobs), lambda r: bar.update(len(r["x"])))
+        parts = ordered(imap_spawn(_run_unit, jobs, cfg.workers, ray), len(jobs), lambda r: bar.update(len(r["x"])))
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     meta = {
         "task": cfg.task, "m": cfg.features, "seed": cfg.seed, "samples_per_dlo": cfg.samples_per_dlo,

@@ -98,12 +98,13 @@ def _goal_job(job: tuple) -> tuple[int, Goal]:
 
 def make_goals(task: str, dlo: DLOParams, count: int, seed: int = 0, m: int = DEFAULT_FEATURES,
                motion_s: tuple[float, float] = (5.0, 15.0), settle_s: float = 0.5, workers: int = 1,
-               on_goal=lambda goal: None) -> GoalsFile:
-    """`count` goals of `dlo` in `task` (same seed, same goals, whatever the number of workers)."""
+               on_goal=lambda goal: None, ray: str | None = None) -> GoalsFile:
+    """`count` goals of `dlo` in `task` (same seed, same goals, whatever the number of workers; `ray`: made
+    on that Ray cluster)."""
     robot = cached_twin(task, dlo, m)
     start = robot.reset()
     jobs = [(task, dlo.model_dump_json(), m, seed, i, tuple(motion_s), settle_s) for i in range(count)]
-    goals = ordered(imap_spawn(_goal_job, jobs, workers), count, on_goal)
+    goals = ordered(imap_spawn(_goal_job, jobs, workers, ray), count, on_goal)
     return GoalsFile(task=task, m=m, object=dlo, seed=seed, motion_s=tuple(motion_s), settle_s=settle_s,
                      start=StartState(ends_pos=start.ends_pos.tolist(), ends_quat=start.ends_quat.tolist(),
                                       positions=start.features.tolist()),

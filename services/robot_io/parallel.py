@@ -25,11 +25,18 @@ def cached_twin(task: str, dlo: DLOParams, features: int):
     return _TWINS[key]
 
 
-def imap_spawn(fn: Callable, jobs: list, workers: int) -> Iterator:
-    """fn(job) for every job, in completion order; `workers` spawned processes (1: in this process).
+def imap_spawn(fn: Callable, jobs: list, workers: int, ray: str | None = None) -> Iterator:
+    """fn(job) for every job, in completion order; `workers` spawned processes (1: in this process), or
+    tasks on a Ray cluster when `ray` names one (services/robot_io/ray_pool.py).
 
     `fn` must be a module-level function and each job picklable; spawn (never fork) keeps workers free of
-    whatever the parent holds open (Zenoh sessions, PyBullet clients)."""
+    whatever the parent holds open (Zenoh sessions, PyBullet clients). Every job's result depends on the job
+    alone, so where it ran never changes it."""
+    if ray is not None:
+        from services.robot_io.ray_pool import imap_ray
+
+        yield from imap_ray(fn, jobs, ray, workers)
+        return
     if workers <= 1 or len(jobs) <= 1:
         yield from map(fn, jobs)
         return

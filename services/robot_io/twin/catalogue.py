@@ -5,6 +5,7 @@
     resolve_dlo("held-out")       # every held-out object (test-0, test-1)
     resolve_dlo("train-3")        # one catalogue object by name
     resolve_dlo("any", seed=7)    # a new object drawn from the training distribution (the name is ignored)
+    ood_dlo(7)                    # a new object from outside the training ranges (`dlo sweep --dlo ood`)
 
 Lying on a table (2D) with no gravity in the plane, a rod's equilibrium does not depend on the scale of
 its bending stiffness EI, and a uniform rest curvature κ₀ with a uniform EI does not change it either
@@ -89,6 +90,23 @@ def random_dlo(seed: int) -> DLOParams:
         stiffness_ratio=round(float(np.exp(rng.uniform(np.log(0.4), np.log(3.0)))), 4),
         rest_curvature_1_m=round(float(rng.uniform(-0.9, 0.9)) / length, 4),
         rest_curvature_end_1_m=round(float(rng.uniform(-0.9, 0.9)) / length, 4),
+        mass_per_length_kg_m=round(0.03 + 0.002 * diameter_mm, 4),
+    )
+
+
+def ood_dlo(seed: int) -> DLOParams:
+    """A new object from outside the training ranges (same seed, same object): shorter or longer (0.3-0.38 m
+    or 1.05-1.2 m against 0.4-1.0 m), softer or stiffer (EI × 0.3-0.6 or × 1.6-3), and more curved at rest
+    (1.0-1.6 rad over its length against at most 0.9): where online learning has to adapt."""
+    rng = np.random.default_rng([seed, 0x00D])
+    length = float(rng.uniform(0.3, 0.38) if rng.random() < 0.5 else rng.uniform(1.05, 1.2))
+    diameter_mm = float(rng.uniform(5, 30))
+    ei = float(rng.uniform(0.008, 0.015)) * float(rng.uniform(0.3, 0.6) if rng.random() < 0.5 else rng.uniform(1.6, 3.0))
+    curl = lambda: float(rng.choice([-1, 1]) * rng.uniform(1.0, 1.6)) / length  # noqa: E731
+    return DLOParams(
+        name=f"ood-{seed}", length_m=round(length, 4), diameter_m=round(diameter_mm / 1000, 4),
+        bending_stiffness_nm2=round(ei, 5), stiffness_ratio=round(float(np.exp(rng.uniform(np.log(0.4), np.log(3.0)))), 4),
+        rest_curvature_1_m=round(curl(), 4), rest_curvature_end_1_m=round(curl(), 4),
         mass_per_length_kg_m=round(0.03 + 0.002 * diameter_mm, 4),
     )
 

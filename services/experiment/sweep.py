@@ -1,0 +1,157 @@
+"""`dlo sweep`: methods over many objects, a goals file per object, and how success varies across objects.
+
+    out/objects/obj-<k>/goals.json     the object's goals (as `dlo goals make`, seed S + k)
+    out/runs/<method>/obj-<k>/         one `dlo eval` run per object and method (cases.jsonl, summary.json, ...)
+    out/summary.json, table.md, success.png
+
+Resumable: goals files and finished runs are kept, so an interrupted sweep runs only what is missing (a
+run cut off half-way starts again). The figures across objects are pure functions of the runs' summaries.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from schemas.tasks import TaskName
+from services.robot_io.twin.catalogue import HELD_OUT, DLOParams, ood_dlo, random_dlo
+
+ObjectSource = Literal["random", "held-out", "ood"]
+
+
+class SweepConfig(BaseModel):
+    task: TaskName
+    objects: int = Field(10, ge=1, description="objects to draw (held-out: at most the catalogue's)")
+    goals_per_object: int = Field(100, ge=1)
+    methods: list[str] = Field(default_factory=lambda: ["ours"])
+    seed: int = Field(0, ge=0, description="objects are drawn with seed·1000 + k, object k's goals with seed + k")
+    source: ObjectSource = Field("random", description="random: drawn from the training distribution (never "
+                                                        "trained on); held-out: the catalogue's; ood: outside "
+                                                        "the training ranges of length, stiffness and curvature")
+    workers: int = Field(2, ge=1, le=64)
+    time_budget_s: float = Field(30.0, gt=0, description="control time per goal, s of sim time (the paper: 30 s)")
+
+
+def sweep_objects(source: ObjectSource, count: int, seed: int) -> list[DLOParams]:
+    """The objects of a sweep, the same for the same arguments."""
+    if source == "held-out":
+        return list(HELD_OUT[:count])
+    draw = random_dlo if source == "random" else ood_dlo
+    return [draw(seed * 1000 + k) for k in range(count)]
+
+
+def interval_across_objects(rates: list[float], confidence: float = 0.95, resamples: int = 10_000) -> tuple[float, float]:
+    """Bootstrap percentile interval of the mean of per-object rates (objects resampled with replacement;
+    a fixed generator, so the same rates give the same interval)."""
+    r = np.asarray(rates, dtype=float)
+    if r.size == 1:
+        return float(r[0]), float(r[0])
+    rng = np.random.default_rng(0)
+    means = r[rng.integers(0, r.size, size=(resamples, r.size))].mean(axis=1)
+    tail = 100 * (1 - confidence) / 2
+    return float(np.percentile(means, tail)), float(np.percentile(means, 100 - tail))
+
+
+def method_figures(runs: list[dict]) -> dict:
+    """One method's figures over its per-object run summaries (each as `dlo eval` writes it)."""
+    cases = sum(s["cases"] for s in runs)
+    successes = sum(s["successes"] for s in runs)
+    weighted = [(s["avg_task_error_cm"], s["successes"]) for s in runs if s["successes"]]
+    times = [(s["avg_task_time_s"], s["successes"]) for s in runs if s["successes"]]
+    lo, hi = interval_across_objects([s["success_rate"] for s in runs])
+    return {
+        "cases": cases, "successes": successes, "success_rate": successes / cases if cases else None,
+        "success_rate_spread": [lo, hi],
+        "avg_task_error_cm": sum(e * n for e, n in weighted) / successes if successes else None,
+        "avg_task_time_s": sum(t * n for t, n in times) / successes if successes else None,
+        "objects": [{"object": s["object"], "success_rate": s["success_rate"],
+                     "avg_task_error_cm": s["avg_task_error_cm"]} for s in runs],
+    }
+
+
+def sweep_table(summary: dict) -> str:
+    """Markdown: a row per method."""
+    lines = ["| method | success | 95 % interval across objects | avg task error (cm) | avg task time (s) | objects |",
+             "|---|---|---|---|---|---|"]
+    fmt = lambda v, d: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+    for method, f in summary["methods"].items():
+        lo, hi = f["success_rate_spread"]
+        lines.append(f"| {method} | {f['successes']}/{f['cases']} | {100 * lo:.1f}-{100 * hi:.1f} % | "
+                     f"{fmt(f['avg_task_error_cm'], 3)} | {fmt(f['avg_task_time_s'], 2)} | {len(f['objects'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_sweep(summary: dict, path: Path) -> None:
+    """Each object's success rate per method, with the pooled rate and its interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(summary["methods"])
+    fig, ax = plt.subplots(figsize=(1.8 + 1.4 * len(methods), 3.6))
+    for i, method in enumerate(methods):
+        f = summary["methods"][method]
+        rates = [100 * o["success_rate"] for o in f["objects"]]
+        ax.scatter(i + np.linspace(-0.15, 0.15, len(rates)), rates, s=14, color="tab:blue", alpha=0.7)
+        lo, hi = f["success_rate_spread"]
+        ax.errorbar(i + 0.3, 100 * f["success_rate"], yerr=[[100 * (f["success_rate"] - lo)], [100 * (hi - f["success_rate"])]],
+                    fmt="o", color="black", capsize=4)
+    ax.set_xticks(range(len(methods)), methods)
+    ax.set_ylabel("success per object (%)")
+    ax.set_title(f"{summary['task']}: {summary['objects']} {summary['source']} objects x {summary['goals_per_object']} goals")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str = "",
+              on_run: Callable[[str, str, dict], None] = lambda method, obj, summary: None) -> dict:
+    """Every method on every object's goals (skipping what `out` already holds); writes and returns the summary."""
+    from services.experiment.config import EvalConfig
+    from services.experiment.report import summarize, write_outputs
+    from services.experiment.runner import offline_model, run_cases
+    from services.robot_io.goals import load_goals, make_goals
+
+    out.mkdir(parents=True, exist_ok=True)
+    objects = sweep_objects(cfg.source, cfg.objects, cfg.seed)
+    per_method: dict[str, list[dict]] = {m: [] for m in cfg.methods}
+    for k, dlo in enumerate(objects):
+        goals_path = out / "objects" / f"obj-{k}" / "goals.json"
+        if not goals_path.exists():
+            goals_path.parent.mkdir(parents=True, exist_ok=True)
+            gf = make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, workers=cfg.workers, ray=ray)
+            gf.save(goals_path)
+        gf = load_goals(goals_path)
+        for method in cfg.methods:
+            run_dir = out / "runs" / method / f"obj-{k}"
+            done = run_dir / "summary.json"
+            if done.exists():
+                summary = json.loads(done.read_text())
+            else:
+                eval_cfg = EvalConfig.build(cfg.task, method, time_budget_s=cfg.time_budget_s)
+                cases = run_cases(eval_cfg, goals_path, range(len(gf.goals)), cfg.workers, ray=ray)
+                rerun = shlex.join(["dlo", "eval", "--task", cfg.task, "--method", method, "--goals", str(goals_path),
+                                    "--workers", str(cfg.workers), "--budget-s", f"{cfg.time_budget_s:g}", "--quiet",
+                                    "--out", str(run_dir)])
+                samples, version = offline_model(eval_cfg)
+                summary = summarize(cases, task=cfg.task, method=method, offline_samples=samples, model_version=version,
+                                    tolerance_m=eval_cfg.tolerance_m, time_budget_s=eval_cfg.time_budget_s,
+                                    goals=str(goals_path), object=dlo.name, command=rerun, sweep_command=command,
+                                    parameters=json.loads(eval_cfg.model_dump_json()))
+                write_outputs(run_dir, cases, summary)
+            per_method[method].append(summary)
+            on_run(method, dlo.name, summary)
+    summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
+               "seed": cfg.seed, "command": command, "config": cfg.model_dump(),
+               "methods": {m: method_figures(runs) for m, runs in per_method.items()}}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "table.md").write_text(sweep_table(summary))
+    plot_sweep(summary, out / "success.png")
+    return summary
