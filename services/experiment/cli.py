@@ -64,6 +64,11 @@ PARAMETERS = [
     ("--replay-gain", "replay.gain_1_s", float, "replay: gain on the end pose error, 1/s [1]"),
     ("--tolerance-m", "tolerance_m", float, "success: final task error under this, m [0.05]"),
     ("--budget-s", "time_budget_s", float, "control time per case, s of sim time [30]"),
+    ("--feature-noise-m", "realism.feature_noise_m", float,
+     "realism: std of Gaussian noise on each feature coordinate the loop sees, m (vision measured ~0.0004 in 2D, "
+     "~0.0009 in 3D) [0]"),
+    ("--actuation-delay-steps", "realism.actuation_delay_steps", int, "realism: commands applied this many steps late [0]"),
+    ("--noise-seed", "realism.seed", int, "realism: seed of the feature noise (with the case index) [0]"),
 ]
 
 

@@ -11,6 +11,7 @@ from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.estimator.adaptive import OnlineConfig
 from services.robot_io.pose_servo import PoseServo
+from services.experiment.realism import Realism
 from services.experiment.wls import WLSConfig
 from services.tuned import controller_settings, merged, online_settings
 
@@ -31,6 +32,7 @@ class EvalConfig(BaseModel):
     replay: PoseServo = Field(default_factory=PoseServo, description="replay: the end pose servo toward the goal's recorded end poses")
     tolerance_m: float = Field(0.05, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
     time_budget_s: float = Field(30.0, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
+    realism: Realism = Field(default_factory=Realism, description="feature noise and actuation delay (none by default)")
 
     @classmethod
     def build(cls, task: str, method: str, start_phase: bool | None = None, **fields) -> "EvalConfig":

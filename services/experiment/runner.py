@@ -18,10 +18,11 @@ from typing import Callable, Iterable
 import numpy as np
 
 from schemas.tasks import task_spec
-from services.controller.scoring import GoalScore, score_trajectory, task_error_norm
+from services.controller.scoring import GoalScore, score_trajectory, target_error, task_error_norm
 from services.controller.step import GoalStepper, Sample
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
 from services.experiment.config import EvalConfig
+from services.experiment.realism import DelayLine, seen_features
 from services.robot_io.pose_servo import pose_velocity
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
@@ -101,12 +102,16 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     reason = ""
     t0 = robot.sim_time_s
     step = 0
+    realism = cfg.realism
+    rng = realism.rng(index)
+    delay = DelayLine(realism.actuation_delay_steps, spec.n)
     while True:
         st = robot.get_state()
-        sample = Sample(positions=st.features, ends_pos=st.ends_pos, ends_quat=st.ends_quat, r_dot_applied=applied,
+        seen = seen_features(st.features, realism.feature_noise_m, rng)
+        sample = Sample(positions=seen, ends_pos=st.ends_pos, ends_quat=st.ends_quat, r_dot_applied=applied,
                         time_s=st.sim_time_s, step=step, state_step=step)
         elapsed = round(st.sim_time_s - t0, 9)  # sums of 0.1 s steps: no 4.6999… in the records
-        err = task_error_norm(stepper.task_error(sample))
+        err = task_error_norm(target_error(st.features, goal.desired, goal.targets))  # scored on the true shape
         score.observe(elapsed, err)
         times.append(elapsed)
         errors.append(err)
@@ -123,7 +128,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
             start_phase_s = elapsed
         if probe_end_s is None and cfg.method == "wls" and source.initialised:
             probe_end_s = elapsed
-        act = robot.send_action(r_dot, period)
+        act = robot.send_action(delay.push(r_dot), period)
         applied = act.r_dot
         counts["clipped_steps"] += bool(act.clipped)
         counts["undone_steps"] += any(r.startswith("step undone") for r in act.reasons)
