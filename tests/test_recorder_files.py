@@ -156,3 +156,14 @@ def test_recovering_a_finished_file_copies_it_once(tmp_path):
     result = recover(rec.files[0], tmp_path / "copy.mcap")
     assert result.stopped_at is None
     assert message_counts(result.output) == message_counts(rec.files[0]) == {STATE_KEY: 30}
+
+
+def test_a_message_recorded_twice_is_read_once_and_invalid_payloads_as_they_came(tmp_path):
+    # live, then again from the publisher's history: the same bytes, stamp_ns included
+    first = state_bytes(0)
+    items = [(STATE_KEY, first), (STATE_KEY, state_bytes(1)), (STATE_KEY, first),
+             (STATE_KEY, b"garbage"), (STATE_KEY, b"garbage")]
+    rec = run_recorder(tmp_path, items)
+    assert rec.counts[STATE_KEY] == 3  # everything that arrived is written
+    assert [r.message["seq"] for r in read_messages(tmp_path, topics={STATE_KEY})] == [0, 1]
+    assert message_counts(tmp_path) == {STATE_KEY: 2, invalid_topic(STATE_KEY): 2}

@@ -7,18 +7,27 @@
 Files are read as a stream, so a file without its summary (killed recorder) reads up to the last complete
 chunk; pass `problems={}` to learn, per file, why reading stopped before its end. Invalid payloads are on
 topics `invalid/<key>` (see services.recorder.records).
+
+A message the recorder got twice (live, and again from its publisher's history when the recorder
+discovered the publisher late or recovered after a gap) is read once: the same topic and the same bytes,
+`stamp_ns` included, within DUPLICATE_WINDOW_NS of log time.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 from typing import IO, Iterator, NamedTuple
 
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
+
+
+DUPLICATE_WINDOW_NS = 60_000_000_000
+"""A history copy arrives within seconds of the original; this bounds the memory the check needs."""
 
 
 class Recorded(NamedTuple):
@@ -72,19 +81,35 @@ def iter_file(path: Path, problems: dict[Path, str] | None = None) -> Iterator[t
         problems[path] = records.error
 
 
-def read_messages(path: str | Path, topics: set[str] | None = None,
-                  problems: dict[Path, str] | None = None) -> Iterator[Recorded]:
-    """Every message of a recording (file or directory), decoded from JSON, in the order written; see
-    iter_file for `problems`."""
+def unique_messages(path: str | Path, problems: dict[Path, str] | None = None) -> Iterator[tuple[Channel, Message]]:
+    """(channel, message) of every message of a recording, in the order written, each valid message once
+    (see the module docstring); invalid payloads are kept as they came."""
+    seen: set[bytes] = set()
+    recent: deque[tuple[int, bytes]] = deque()
     for file in recording_files(path):
         for _, channel, message in iter_file(file, problems):
-            if topics is None or channel.topic in topics:
-                yield Recorded(channel.topic, message.log_time, json.loads(message.data))
+            if b'"stamp_ns"' in message.data:
+                while recent and recent[0][0] < message.log_time - DUPLICATE_WINDOW_NS:
+                    seen.discard(recent.popleft()[1])
+                digest = hashlib.blake2b(channel.topic.encode() + b"\0" + message.data, digest_size=16).digest()
+                if digest in seen:
+                    continue
+                seen.add(digest)
+                recent.append((message.log_time, digest))
+            yield channel, message
+
+
+def read_messages(path: str | Path, topics: set[str] | None = None,
+                  problems: dict[Path, str] | None = None) -> Iterator[Recorded]:
+    """Every message of a recording (file or directory), decoded from JSON, in the order written, each once;
+    see iter_file for `problems`."""
+    for channel, message in unique_messages(path, problems):
+        if topics is None or channel.topic in topics:
+            yield Recorded(channel.topic, message.log_time, json.loads(message.data))
 
 
 def message_counts(path: str | Path) -> Counter[str]:
     counts: Counter[str] = Counter()
-    for file in recording_files(path):
-        for _, channel, _ in iter_file(file):
-            counts[channel.topic] += 1
+    for channel, _ in unique_messages(path):
+        counts[channel.topic] += 1
     return counts
