@@ -167,3 +167,15 @@ def test_a_message_recorded_twice_is_read_once_and_invalid_payloads_as_they_came
     assert rec.counts[STATE_KEY] == 3  # everything that arrived is written
     assert [r.message["seq"] for r in read_messages(tmp_path, topics={STATE_KEY})] == [0, 1]
     assert message_counts(tmp_path) == {STATE_KEY: 2, invalid_topic(STATE_KEY): 2}
+
+
+def test_a_repeat_in_a_later_file_is_read_once_file_by_file_too(tmp_path):
+    from services.recorder.reader import Repeats
+
+    items = [(STATE_KEY, state_bytes(i)) for i in range(300)]
+    items.append(items[5])
+    rec = run_recorder(tmp_path, items, max_file_mb=0.05)
+    assert len(rec.files) >= 2
+    assert [r.message["seq"] for r in read_messages(tmp_path)] == list(range(300))
+    repeats = Repeats()  # as `dlo record plot` reads a recording, file by file
+    assert [r.message["seq"] for f in rec.files for r in read_messages(f, repeats=repeats)] == list(range(300))

@@ -14,7 +14,7 @@ from typing import Iterator
 
 from schemas.keys import CONTROLLER_STATUS
 from services.recorder.mcap_file import PART_SUFFIX
-from services.recorder.reader import Recorded, is_mcap, message_counts, read_messages, recording_files
+from services.recorder.reader import Recorded, Repeats, is_mcap, message_counts, read_messages, recording_files
 from services.recorder.run_summary import (GoalSummary, RunSummary, Series, plural, response_text,
                                            run_topics, summarize_run)
 
@@ -63,9 +63,10 @@ def recording_inputs(paths: list[Path]) -> tuple[list[Path], list[str]]:
 
 def run_records(files: list[Path], rig: str, problems: dict[Path, str]) -> Iterator[Recorded]:
     """The records of the run on `rig` in `files`, file by file; see reader.iter_file for `problems`."""
+    repeats = Repeats()
     for file in files:
         try:
-            yield from read_messages(file, run_topics(rig), problems)
+            yield from read_messages(file, run_topics(rig), problems, repeats)
         except ValueError as e:  # a payload that is not JSON: not written by `dlo record`
             raise RecordingError(f"{file}: a message is not JSON ({e}); is it a dlo recording?") from None
 

@@ -81,29 +81,43 @@ def iter_file(path: Path, problems: dict[Path, str] | None = None) -> Iterator[t
         problems[path] = records.error
 
 
-def unique_messages(path: str | Path, problems: dict[Path, str] | None = None) -> Iterator[tuple[Channel, Message]]:
-    """(channel, message) of every message of a recording, in the order written, each valid message once
-    (see the module docstring); invalid payloads are kept as they came."""
-    seen: set[bytes] = set()
-    recent: deque[tuple[int, bytes]] = deque()
+class Repeats:
+    """Which valid messages have been read already, over the files of one recording (see the module
+    docstring); invalid payloads are never repeats (the same bad bytes may well be sent twice)."""
+
+    def __init__(self):
+        self._seen: set[bytes] = set()
+        self._recent: deque[tuple[int, bytes]] = deque()
+
+    def seen_before(self, channel: Channel, message: Message) -> bool:
+        if b'"stamp_ns"' not in message.data:
+            return False
+        while self._recent and self._recent[0][0] < message.log_time - DUPLICATE_WINDOW_NS:
+            self._seen.discard(self._recent.popleft()[1])
+        digest = hashlib.blake2b(channel.topic.encode() + b"\0" + message.data, digest_size=16).digest()
+        if digest in self._seen:
+            return True
+        self._seen.add(digest)
+        self._recent.append((message.log_time, digest))
+        return False
+
+
+def unique_messages(path: str | Path, problems: dict[Path, str] | None = None,
+                    repeats: Repeats | None = None) -> Iterator[tuple[Channel, Message]]:
+    """(channel, message) of every message of a recording, in the order written, each once; `repeats`
+    carries what was read across calls (a recording read file by file)."""
+    repeats = repeats or Repeats()
     for file in recording_files(path):
         for _, channel, message in iter_file(file, problems):
-            if b'"stamp_ns"' in message.data:
-                while recent and recent[0][0] < message.log_time - DUPLICATE_WINDOW_NS:
-                    seen.discard(recent.popleft()[1])
-                digest = hashlib.blake2b(channel.topic.encode() + b"\0" + message.data, digest_size=16).digest()
-                if digest in seen:
-                    continue
-                seen.add(digest)
-                recent.append((message.log_time, digest))
-            yield channel, message
+            if not repeats.seen_before(channel, message):
+                yield channel, message
 
 
-def read_messages(path: str | Path, topics: set[str] | None = None,
-                  problems: dict[Path, str] | None = None) -> Iterator[Recorded]:
+def read_messages(path: str | Path, topics: set[str] | None = None, problems: dict[Path, str] | None = None,
+                  repeats: Repeats | None = None) -> Iterator[Recorded]:
     """Every message of a recording (file or directory), decoded from JSON, in the order written, each once;
-    see iter_file for `problems`."""
-    for channel, message in unique_messages(path, problems):
+    see iter_file for `problems`, unique_messages for `repeats`."""
+    for channel, message in unique_messages(path, problems, repeats):
         if topics is None or channel.topic in topics:
             yield Recorded(channel.topic, message.log_time, json.loads(message.data))
 
