@@ -21,13 +21,15 @@ g="--task 2d --goals $t/goals-2d.json --workers 2 --quiet --method ours --max-st
 .venv/bin/dlo eval $g --eta2 200 --out $t/2d-ours-eta200
 .venv/bin/dlo eval --task 2d --goals $t/goals-2d.json --workers 2 --quiet --method ours-offline --out $t/2d-offline
 
-# Goals in sequence (the branch crossing and the stuck recovery, services/controller/crossing.py and
-# stuck.py): their settings (stretch to 0.85 L, turn the ends 1 rad, a stall is < 10 % in 4 s) were set from
-# a snap-through study of the twin from its straight start, then checked on these tuning goals before any
-# reported goal ran. The goals files are kept in results/tuning/.
+# Goals in sequence (the branch crossing, the approach and the stuck recovery, services/controller/
+# crossing.py, approach.py and stuck.py): the crossing's settings (stretch to 0.85 L, turn the ends 1 rad, a
+# stall is < 10 % in 4 s) were set from a snap-through study of the twin from its straight start, then
+# checked on these tuning goals before any reported goal ran; the approach was then tried on the first 12
+# tuning goals and these sequences re-run with it (2d and real2d, to /tmp/tune2) before the reported ones.
+# The goals files are kept in results/tuning/.
 for task in 2d 3d real2d; do
   [ -f results/tuning/goals-$task.json ] || .venv/bin/dlo goals make --task $task --dlo test --count 100 --seed 1000 \
     --out results/tuning/goals-$task.json
   .venv/bin/dlo eval --task $task --method ours --goals results/tuning/goals-$task.json --sequence --quiet \
-    --out $t/sequence-$task-ours
+    --out ${t}2/sequence-$task-ours
 done
