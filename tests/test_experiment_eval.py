@@ -4,7 +4,9 @@ through the real services, and a controller service that runs the same start pha
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -52,6 +54,13 @@ def test_a_small_eval_writes_every_file(goals_file, tmp_path):
         assert key in summary
     assert "| Ours (twin) |" in (out / "table.md").read_text()
     assert (out / "errors.png").read_bytes()[:4] == b"\x89PNG"
+    # the recorded rerun command carries the effective settings (η2 = 60 is in the summary, not in its flags)
+    rerun = shlex.split(summary["rerun_command"])
+    assert "--eta2" not in rerun and rerun[:2] == ["dlo", "eval"]
+    run_eval(*rerun[2:])
+    again = json.loads(Path(f"{out}-rerun", "summary.json").read_text())
+    assert again["parameters"] == summary["parameters"]
+    assert [c["errors_m"] for c in read_cases(Path(f"{out}-rerun"))] == [c["errors_m"] for c in cases]
 
 
 def test_wls_and_replay_run_without_a_model(goals_file, tmp_path):

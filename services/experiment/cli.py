@@ -110,7 +110,8 @@ def parameter_options(func):
               help="Recover when the error stops falling far from the goal [on].")
 @parameter_options
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="JSON with EvalConfig fields (controller, online, wls, replay, ...); the flags win.")
+              help="JSON with EvalConfig fields (controller, online, wls, replay, ...), or a run's summary.json (its "
+                   "recorded parameters: `rerun_command` in every summary re-runs it so); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, model_path, start_phase,
                  crossing, approach, recovery, config_path, quiet, **params):
@@ -138,6 +139,8 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     from services.robot_io.goals import load_goals
 
     base = json.loads(config_path.read_text()) if config_path else {}
+    if "parameters" in base and "command" in base:  # a run's summary.json: the very settings it ran with
+        base = base["parameters"]
     over: dict = {}
     for opt, path, _, _ in PARAMETERS:
         _set(over, path, params[path.replace(".", "__")])
@@ -187,12 +190,23 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
                         tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s, via_bus=via_bus,
                         workers=1 if via_bus or sequence else workers, sequence=sequence, wall_time_s=round(wall, 1), goals=str(goals_path),
                         object=gf.object.name, command=shlex.join(["dlo", "eval", *sys.argv[2:]]),
+                        rerun_command=rerun_command(task, method, goals_path, cases_text, sequence, via_bus, out_dir),
                         parameters=json.loads(cfg.model_dump_json()))
     write_outputs(out_dir, cases, summary)
     err, t = summary["avg_task_error_cm"], summary["avg_task_time_s"]
     click.echo(f"{out_dir}: {summary['successes']}/{summary['cases']} succeeded, average task error "
                f"{'-' if err is None else format(err, '.3f')} cm, average task time "
                f"{'-' if t is None else format(t, '.2f')} s, {wall:.0f} s wall")
+
+
+def rerun_command(task: str, method: str, goals_path: Path, cases_text: str | None, sequence: bool, via_bus: bool,
+                  out_dir: Path) -> str:
+    """The command that re-runs a run with the effective settings its summary.json records (--config takes a
+    summary), whatever the defaults have become since."""
+    return shlex.join(["dlo", "eval", "--task", task, "--method", method, "--goals", str(goals_path),
+                       *(["--cases", cases_text] if cases_text else []), *(["--sequence"] if sequence else []),
+                       *(["--via-bus"] if via_bus else []), "--config", str(out_dir / "summary.json"), "--quiet",
+                       "--out", f"{out_dir}-rerun"])
 
 
 @click.command("report")
