@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Annotated
 
@@ -53,3 +54,19 @@ def same_shape(rows: list[list[float]], width: int | None = None) -> int:
     if width is not None and rows and w != width:
         raise ValueError(f"rows have length {w}, expected {width}")
     return w
+
+
+def settings_record(config: BaseModel) -> dict:
+    """A pydantic configuration as JSON-ready data for the record (ServiceHealth.settings): non-finite floats
+    become the strings "inf", "-inf", "nan", which the same model reads back (JSON has no such numbers)."""
+
+    def fix(value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return str(value)
+        if isinstance(value, dict):
+            return {k: fix(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [fix(v) for v in value]
+        return value
+
+    return fix(config.model_dump(mode="json"))

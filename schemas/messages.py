@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.base import MAX_DOF, MAX_FEATURES, Finite, Message, Point, Quat, Vec3, same_shape
 from schemas.tasks import TaskName, task_spec
@@ -119,6 +119,10 @@ class GoalResponse(Message):
     goal_id: str = Field(max_length=100)
     accepted: bool
     reason: str = Field("", max_length=1000)
+    features_m: int | None = Field(None, ge=1, le=MAX_FEATURES,
+                                   description="accepted: the number of features the goal was validated against")
+    length_m: Finite | None = Field(None, description="accepted: the object length the goal was validated against, m "
+                                                      "(None: unknown)")
 
 
 class GoalOutcome(Message):
@@ -162,6 +166,8 @@ class JacobianRequest(Message):
     task_error: Positions | None = Field(None, description="Δx of the targets, current minus desired, m")
     transition: Transition | None = None
     online: bool = Field(True, description="apply the online update law with this request's transition")
+    tick: int | None = Field(None, ge=0, description="the controller tick that asks (its ControllerStatus.tick), for "
+                                                     "the record")
 
     @model_validator(mode="after")
     def _shapes(self):
@@ -192,11 +198,28 @@ class JacobianReply(Message):
     updated: bool = Field(False, description="this request's transition changed the weights (eq. 14)")
     update_skipped: str = Field("", max_length=500, description="why this request's transition was not learned from")
     reset: bool = Field(False, description="the weights went back to the offline model before this reply (new goal)")
+    tick: int | None = Field(None, ge=0, description="the request's tick, echoed")
 
     @model_validator(mode="after")
     def _shapes(self):
         same_shape(self.jacobian)
         return self
+
+
+class TickInputs(BaseModel):
+    """What one controller tick computed from, so that a recording can be re-run exactly (`dlo replay rerun`)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    state_seq: int = Field(ge=0, description="seq of the EndEffectorState the tick acted on")
+    features_seq: int = Field(ge=0, description="seq of the FeaturePositions the tick acted on")
+    goal_time_s: Finite = Field(description="time since the goal's first tick in the goal's clock (sim time in "
+                                            "sim clock, monotonic time in wall clock), s")
+    reached: Literal["scored", "queried", "commanded"] = Field(
+        description="how far the tick got: scored (the goal ended on this error), queried (the estimator was asked, "
+                    "no command computed), commanded (the control law computed a command)")
+    command_seq: int | None = Field(None, ge=0, description="seq of the VelocityCommand computed this tick, if it "
+                                                            "was sent (None: held or ended instead)")
 
 
 class ControllerStatus(Message):
@@ -217,6 +240,7 @@ class ControllerStatus(Message):
     last_outcome: GoalOutcome | None = None
     last_response: GoalResponse | None = Field(
         None, description="the answer to the latest goal received, repeated so a client that missed it can read it")
+    inputs: TickInputs | None = Field(None, description="what this tick computed from (None: it used no sample)")
 
 
 class CameraFrame(Message):
@@ -250,6 +274,8 @@ class ServiceHealth(Message):
     state: Literal["starting", "running", "degraded", "stopping", "error"]
     detail: str = Field("", max_length=1000)
     pid: int = Field(0, ge=0)
+    settings: dict[str, Any] | None = Field(None, description="the service's effective configuration (its pydantic "
+                                                              "config as JSON), published when it starts running")
 
 
 class RobotFault(Message):

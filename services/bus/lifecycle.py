@@ -37,11 +37,12 @@ class Service:
     def log(self) -> logging.Logger:
         return logging.getLogger(f"dlo.{self.name}")
 
-    def announce(self) -> None:
-        """Declare the liveliness token dlo/<rig>/alive/<name> and publish health "running" (once)."""
+    def announce(self, settings: dict | None = None) -> None:
+        """Declare the liveliness token dlo/<rig>/alive/<name> and publish health "running" (once), with the
+        service's effective `settings` (its config as JSON) for the record."""
         if not self.announced:
             self.bus.liveliness_token(self.name)
-            self.bus.health(self.name, "running")
+            self.bus.health(self.name, "running", settings=settings)
             self.announced = True
 
     def wait(self, timeout_s: float | None = None) -> bool:

@@ -237,8 +237,9 @@ class Bus:
             return Invalid(k, reply.err.payload.to_bytes().decode(errors="replace"), b"")
         return None
 
-    def health(self, service: str, state: str, detail: str = "") -> None:
-        self.put(health_key(service, self.rig), ServiceHealth(service=service, state=state, detail=detail, pid=os.getpid()))
+    def health(self, service: str, state: str, detail: str = "", settings: dict | None = None) -> None:
+        self.put(health_key(service, self.rig), ServiceHealth(service=service, state=state, detail=detail, pid=os.getpid(),
+                                                              settings=settings))
 
     def liveliness_token(self, service: str):
         token = self.session.liveliness().declare_token(alive_key(service, self.rig))

@@ -12,6 +12,7 @@ import click
 import zenoh
 
 from schemas import keys
+from schemas.base import settings_record
 from schemas.messages import ControllerStatus, GoalCancel, GoalOutcome, GoalResponse, GoalShape
 from services.bus import Bus, BusConfig
 from services.bus.inbox import Inbox
@@ -107,7 +108,7 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
 
     with run_service("controller", bus_config, announce=False) as svc:
         service = ControllerService(svc, config)
-        svc.announce()
+        svc.announce(settings=settings_record(config))  # a replay re-runs the goals with these
         svc.log.info("task %s, clock %s, α = %g, bounds %g m/s / %g rad/s", config.task, config.clock,
                      config.law.alpha, config.law.max_linear_m_s, config.law.max_angular_rad_s)
         service.serve()

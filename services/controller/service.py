@@ -25,14 +25,14 @@ import numpy as np
 
 from schemas import keys
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
-                              GoalResponse, GoalShape, JacobianReply, RobotRequest, VelocityCommand)
+                              GoalResponse, GoalShape, JacobianReply, RobotRequest, TickInputs, VelocityCommand)
 from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
 from services.bus.typed import Invalid, Latest
 from services.controller.config import ControllerConfig
 from services.controller.control_law import is_safe_command
 from services.controller.scoring import GoalScore, task_error_norm
-from services.controller.step import GoalStepper, Sample
+from services.controller.step import GoalStepper, Sample, sample_of
 from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
                                             parse_goal, validate_goal)
 
@@ -70,6 +70,7 @@ class Run:
     hold_reason: str = ""
     ended: bool = False
     logged_stage: str = ""  # the stage last written to the log
+    inputs: dict | None = None  # TickInputs fields: what the current tick computed from, for its status (and `dlo replay rerun`)
 
 
 class ControllerService:
@@ -151,7 +152,8 @@ class ControllerService:
             self.phase, self.reason, self.last_error_m = "running", "", None
             self._respond(GoalResponse(goal_id=goal.goal_id, accepted=True,
                                        reason=f"{len(valid.targets)} targets, tolerance {valid.tolerance_m:g} m, "
-                                              f"budget {valid.time_budget_s:g} s"))
+                                              f"budget {valid.time_budget_s:g} s",
+                                       features_m=limits.m, length_m=limits.length_m))
         self.log.info("goal %r accepted (%d targets)", goal.goal_id, len(valid.targets))
         self._wake.set()
 
@@ -309,7 +311,7 @@ class ControllerService:
             return None, f"no feature positions for step {state.step} on {self.features_key} within {timeout:g} s"
         return self._fresh_observation()
 
-    def _hold(self, run: Run, reason: str, start: float) -> None:
+    def _hold(self, run: Run, reason: str, start: float, inputs: dict | None = None) -> None:
         """No usable input this tick: zero velocity (wall) or no step (sim), and the reason in the status."""
         with self._lock:
             if self.run is not run:
@@ -324,10 +326,11 @@ class ControllerService:
                 self._finish(False, f"could not act for {self.cfg.give_up_after_s:g} s: {reason}")
         if self.cfg.clock == "wall":
             self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
-        self._publish_status(start, None)
+        self._publish_status(start, None, inputs)
 
     def _act(self, run: Run, obs: Observation, start: float) -> None:
         """One tick of eq. 13 for a running goal."""
+        run.inputs = None
         try:
             r_dot, sample = self._compute(run, obs)
             age_s = time.monotonic() - obs.received_mono_s
@@ -335,7 +338,7 @@ class ControllerService:
                 raise Hold(f"overrun: the command would act on a sample {age_s * 1000:.0f} ms old "
                            f"(period {self.cfg.period_s * 1000:.0f} ms); holding rather than acting on stale data")
         except Hold as h:
-            self._hold(run, str(h), start)
+            self._hold(run, str(h), start, run.inputs)
             return
         except Abort as a:
             with self._lock:
@@ -344,7 +347,7 @@ class ControllerService:
             if self.cfg.clock == "wall":
                 self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
                 self._stop_now = False
-            self._publish_status(start, None)
+            self._publish_status(start, None, run.inputs)
             return
         with self._lock:
             if self.run is not run:  # replaced or cancelled meanwhile: its command must not go out
@@ -360,12 +363,13 @@ class ControllerService:
                 run.stepper.accept(sample)
         if r_dot is not None:
             self._publish_command(r_dot, run.goal.goal_id)
+            run.inputs["command_seq"] = self.seq
             if self.cfg.clock == "sim":
                 self._pending_seq = self.seq
         elif self.cfg.clock == "wall":
             self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
             self._stop_now = False
-        self._publish_status(start, time.monotonic() - obs.received_mono_s)
+        self._publish_status(start, time.monotonic() - obs.received_mono_s, run.inputs)
 
     def _compute(self, run: Run, obs: Observation) -> tuple[np.ndarray | None, Sample]:
         state, feats = obs.state, obs.features
@@ -382,13 +386,17 @@ class ControllerService:
         if run.start_time_s is None:
             run.start_time_s = now_s
         run.last_time_s = now_s
-        sample = self._sample(obs, x)
+        sample = sample_of(obs.state, obs.features, x, self.cfg.period_s)
+        run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": now_s - run.start_time_s,
+                      "reached": "scored"}
         err = task_error_norm(run.stepper.task_error(sample))
         self.last_error_m = err
         run.score.observe(now_s - run.start_time_s, err)
         if run.score.ended:
             return None, sample
         request = run.stepper.request(sample, goal.goal_id)
+        request.tick = self.tick_count + 1  # this tick's status will carry that number
+        run.inputs["reached"] = "queried"
         reply = self.bus.query(keys.JACOBIAN, request, timeout_s=self.cfg.query_timeout_s)
         if reply is None:
             raise Hold(f"estimator: no reply within {self.cfg.query_timeout_s * 1000:.0f} ms "
@@ -401,6 +409,7 @@ class ControllerService:
             r_dot = run.stepper.command(sample, np.asarray(reply.jacobian, dtype=float), now_s - run.start_time_s)
         except ValueError as e:
             raise Hold(f"control law: {e}") from None
+        run.inputs["reached"] = "commanded"
         if not is_safe_command(r_dot, self.bounds):
             raise Hold("control law produced an unsafe command; holding still")
         if run.stepper.stage != run.logged_stage:
@@ -418,19 +427,6 @@ class ControllerService:
                 return obs.state.step * self.cfg.period_s
         return time.monotonic()
 
-    def _sample(self, obs: Observation, positions: np.ndarray) -> Sample:
-        """The tick's input for the stepper; the features' time is sim time on the twin, else their stamp."""
-        f, s = obs.features, obs.state
-        if f.sim_time_s is not None:
-            time_s = float(f.sim_time_s)
-        elif f.step is not None:
-            time_s = f.step * self.cfg.period_s
-        else:
-            time_s = f.stamp_ns * 1e-9
-        return Sample(positions=positions, ends_pos=np.asarray(s.ends_pos, dtype=float),
-                      ends_quat=np.asarray(s.ends_quat, dtype=float), r_dot_applied=np.asarray(s.r_dot_applied, dtype=float),
-                      time_s=time_s, step=f.step, state_step=s.step)
-
     # -- output ----------------------------------------------------------------------------------------------
 
     def _publish_command(self, r_dot: np.ndarray, goal_id: str) -> None:
@@ -441,8 +437,9 @@ class ControllerService:
         self.command_pub.put(VelocityCommand(task=self.cfg.task, seq=self.seq, goal_id=goal_id,
                                              r_dot=[float(v) for v in r_dot], duration_s=self.cfg.period_s))
 
-    def _publish_status(self, start: float, latency_s: float | None) -> None:
-        """Status of this tick; `latency_s`: from the arrival of the sample acted on to its command, s."""
+    def _publish_status(self, start: float, latency_s: float | None, inputs: dict | None = None) -> None:
+        """Status of this tick; `latency_s`: from the arrival of the sample acted on to its command, s;
+        `inputs`: what the tick computed from (TickInputs fields)."""
         period = (start - self._last_tick_mono_s) if self._last_tick_mono_s is not None else None
         self._last_tick_mono_s = start
         self.tick_count += 1
@@ -457,5 +454,6 @@ class ControllerService:
                 phase=self.phase, goal_id=run.goal.goal_id if run else (self.last_outcome.goal_id if self.last_outcome else ""),
                 task_error_m=self.last_error_m, elapsed_s=max(0.0, elapsed), tick=self.tick_count,
                 tick_period_s=period, tick_latency_s=latency_s, reason=self.reason[:1000],
-                last_outcome=self.last_outcome, last_response=self.last_response)
+                last_outcome=self.last_outcome, last_response=self.last_response,
+                inputs=TickInputs(**inputs) if inputs else None)
         self.status_pub.put(status)

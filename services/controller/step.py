@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.messages import JacobianRequest, Transition
+from schemas.messages import EndEffectorState, FeaturePositions, JacobianRequest, Transition
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.controller.control_law import bound_velocity
@@ -47,6 +47,21 @@ class Sample:
     time_s: float              # when the features were taken (sim time on the twin), s
     step: int | None = None    # twin step of the features (lockstep), if known
     state_step: int | None = None  # twin step of the robot state, if known
+
+
+def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, period_s: float) -> Sample:
+    """The tick's Sample from the messages it acts on; the features' time is sim time on the twin (or their step
+    × the period), else their stamp."""
+    if features.sim_time_s is not None:
+        time_s = float(features.sim_time_s)
+    elif features.step is not None:
+        time_s = features.step * period_s
+    else:
+        time_s = features.stamp_ns * 1e-9
+    return Sample(positions=positions, ends_pos=np.asarray(state.ends_pos, dtype=float),
+                  ends_quat=np.asarray(state.ends_quat, dtype=float),
+                  r_dot_applied=np.asarray(state.r_dot_applied, dtype=float), time_s=time_s, step=features.step,
+                  state_step=state.step)
 
 
 def transition(prev: Sample | None, cur: Sample, period_s: float) -> Transition | None:

@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas import keys
+from schemas.base import settings_record
 from schemas.messages import JacobianReply, JacobianRequest
 from schemas.tasks import TaskName
 from services.bus.config import BusConfig
@@ -99,7 +100,8 @@ class JacobianServer:
         self.served += 1
         # 1e-7 (m/s)/(m/s) is far below the model's accuracy and halves the reply's JSON
         return JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(), model_version=est.version,
-                             update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset)
+                             update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset,
+                             tick=request.tick)
 
     # --- the state file -------------------------------------------------------------------------------
     def save(self, path: Path) -> None:
@@ -166,7 +168,8 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
         logger.start()
         try:
             svc.bus.queryable(keys.JACOBIAN, on_request)
-            svc.announce()  # liveliness and health only once the queryable answers
+            # liveliness and health only once the queryable answers; the settings let a replay re-run this estimator
+            svc.announce(settings={**settings_record(cfg), "model_version": est.version})
             last_save = time.monotonic()
             while not svc.wait(min(1.0, cfg.save_period_s)):
                 if server.dirty and time.monotonic() - last_save >= cfg.save_period_s:
