@@ -12,6 +12,7 @@ COMMANDS: dict[str, str] = {
     "router": "services.bus.router:router",
     "credentials": "services.bus.credentials_cli:credentials",
     "record": "services.recorder.cli:record",
+    "replay": "services.replay.cli:replay",
     "schemas": "services.schemas_cli:schemas",
     "robot-io": "services.robot_io.cli:robot_io",
     "goals": "services.robot_io.cli:goals",

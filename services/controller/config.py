@@ -11,6 +11,7 @@ from schemas.tasks import TaskName, TaskSpec
 from services.controller.control_law import axis_limits, control_velocity
 from services.controller.approach import Approach
 from services.controller.crossing import Crossing
+from services.controller.scoring import GoalScore
 from services.controller.start_phase import StartPhase
 from services.controller.stuck import StuckCheck
 from services.rig_limits import twin_rig
@@ -87,6 +88,11 @@ class ControllerConfig(BaseModel):
         """The workspace box (low, high), m: the rig's (services/rig_limits.py) unless set here."""
         rig = twin_rig(self.task)
         return self.workspace_min_m or rig.workspace_min_m, self.workspace_max_m or rig.workspace_max_m
+
+    def goal_score(self, tolerance_m: float, time_budget_s: float) -> GoalScore:
+        """The running score of a goal under these settings (it says when the goal ends)."""
+        return GoalScore(tolerance_m=tolerance_m, time_budget_s=time_budget_s, stop_when=self.stop_when,
+                         settle_window_s=self.settle_window_s, settle_band_m=self.settle_band_m)
 
     @property
     def query_timeout_s(self) -> float:

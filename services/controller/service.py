@@ -144,9 +144,7 @@ class ControllerService:
         with self._lock:
             if self.run is not None:
                 self._finish(False, f"preempted by goal {goal.goal_id!r}", phase="cancelled", result="preempted")
-            score = GoalScore(tolerance_m=valid.tolerance_m, time_budget_s=valid.time_budget_s,
-                              stop_when=self.cfg.stop_when, settle_window_s=self.cfg.settle_window_s,
-                              settle_band_m=self.cfg.settle_band_m)
+            score = self.cfg.goal_score(valid.tolerance_m, valid.time_budget_s)
             stepper = GoalStepper(self.spec, self.cfg, valid, m=limits.m, length_m=limits.length_m)
             self.run = Run(valid, score, stepper, time.monotonic())
             self.phase, self.reason, self.last_error_m = "running", "", None

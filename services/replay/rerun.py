@@ -1,0 +1,359 @@
+"""Re-run a recording through today's controller and estimator cores and compare their decisions with the
+recorded ones, tick by tick (`dlo replay rerun`).
+
+    report = rerun(["runs/rec"], rig="sim")                          # the recorded settings and model
+    report = rerun(["runs/rec"], controller_over={"law": {"alpha": 0.5}}, model_path="new.pt")
+    report.max_command_diff, report.max_jacobian_diff, report.first_divergence
+
+Open loop: the robot's motion is the recorded one. Every tick the controller recorded (ControllerStatus.inputs:
+the state and features it acted on, the goal time, how far it got) is fed, in order, to a GoalStepper and a
+GoalScore built as the controller service builds them (from the settings in the controller's running health
+and the goal's validation in its response), and its Jacobian request to a JacobianServer (the estimator
+service's core, with the estimator's recorded settings, learning from the recorded transitions as the
+service did). The re-run's command and Ĵ are compared with the recorded VelocityCommand (by seq) and
+JacobianReply (by tick). Same code, model and settings: no difference, on sim-clock and wall-clock
+recordings alike (the goal time is recorded, not re-measured).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, defaultdict
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from schemas import keys
+from schemas.keys import Key
+from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalOutcome, GoalResponse,
+                              GoalShape, JacobianReply, ServiceHealth, VelocityCommand)
+from schemas.tasks import task_spec
+from services.controller.config import ControllerConfig
+from services.controller.scoring import GoalScore, task_error_norm
+from services.controller.step import GoalStepper, sample_of
+from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
+from services.replay.recording import typed_records
+from services.tuned import controller_settings, merged
+
+CONTROLLER_HEALTH = Key("health/controller", ServiceHealth, "the controller's health")
+ESTIMATOR_HEALTH = Key("health/estimator", ServiceHealth, "the estimator's health")
+RERUN_KEYS = (keys.GOAL, keys.GOAL_RESPONSE, keys.GOAL_OUTCOME, keys.CONTROLLER_STATUS, keys.ROBOT_STATE,
+              keys.FEATURES_TWIN, keys.FEATURES_VISION, keys.ROBOT_COMMAND, keys.JACOBIAN_REPLY_LOG,
+              CONTROLLER_HEALTH, ESTIMATOR_HEALTH)
+
+
+class NotRerunnable(Exception):
+    """The recording lacks what a re-run needs; str(e) says what."""
+
+
+@dataclass
+class GoalRerun:
+    """How one goal's re-run compares with its recording."""
+
+    goal_id: str
+    ticks: int = 0
+    """ticks re-run (recorded ticks that acted on a sample)"""
+    commands: int = 0
+    """commands compared"""
+    max_command_diff: float = 0.0
+    """largest |ṙ re-run − ṙ recorded| of any axis, m/s or rad/s"""
+    max_jacobian_diff: float = 0.0
+    """largest |Ĵ re-run − Ĵ recorded| of any entry, (m/s)/(m/s or rad/s)"""
+    stage_mismatches: int = 0
+    """ticks whose re-run stage differs from the recorded one"""
+    decision_mismatches: int = 0
+    """ticks where one side commanded, ended or held and the other did not"""
+    first_divergence: dict | None = None
+    """the first tick that differs: tick, goal_time_s, what differs and by how much"""
+    recorded_outcome: str = ""
+    notes: list[str] = field(default_factory=list)
+
+    def differs(self, tick: int, goal_time_s: float, what: str, **detail) -> None:
+        if self.first_divergence is None:
+            self.first_divergence = {"goal_id": self.goal_id, "tick": tick, "goal_time_s": round(goal_time_s, 6),
+                                     "what": what, **detail}
+
+
+@dataclass
+class RerunReport:
+    goals: list[GoalRerun]
+    skipped: dict[str, int]
+    notes: list[str]
+    goal_time_s: float
+    """the recorded goals' time, summed (sim time in sim clock), s"""
+    wall_s: float
+    """how long the re-run took, s"""
+
+    @property
+    def ticks(self) -> int:
+        return sum(g.ticks for g in self.goals)
+
+    @property
+    def max_command_diff(self) -> float:
+        return max((g.max_command_diff for g in self.goals), default=0.0)
+
+    @property
+    def max_jacobian_diff(self) -> float:
+        return max((g.max_jacobian_diff for g in self.goals), default=0.0)
+
+    @property
+    def first_divergence(self) -> dict | None:
+        return next((g.first_divergence for g in self.goals if g.first_divergence), None)
+
+    @property
+    def identical(self) -> bool:
+        return self.first_divergence is None
+
+    def lines(self) -> list[str]:
+        """The report for a terminal: one line per goal, then the verdict."""
+        out = []
+        for g in self.goals:
+            line = (f"goal {g.goal_id} ({g.recorded_outcome or 'no outcome'}): {g.ticks} ticks, {g.commands} commands; "
+                    f"max |Δṙ| {g.max_command_diff:.3g}, max |ΔĴ| {g.max_jacobian_diff:.3g}")
+            if g.stage_mismatches or g.decision_mismatches:
+                line += f"; {g.stage_mismatches} ticks in another stage, {g.decision_mismatches} other decisions"
+            out.append(line)
+            d = g.first_divergence
+            if d:
+                by = f" by {d['max_abs_diff']:.3g}" if "max_abs_diff" in d else \
+                    f" (recorded {d.get('recorded')}, re-run {d.get('rerun')})"
+                out.append(f"  first differs at tick {d['tick']} ({d['goal_time_s']:.2f} s into the goal): {d['what']}{by}")
+            out.extend(f"  note: {n}" for n in g.notes)
+        out.extend(f"note: {n}" for n in self.notes)
+        if self.skipped:
+            out.append("skipped invalid records: " + ", ".join(f"{t} {n}" for t, n in sorted(self.skipped.items())))
+        speed = f", {self.goal_time_s / self.wall_s:.0f}x the recorded goal time" if self.wall_s > 0 and self.goal_time_s else ""
+        verdict = "identical to the recording" if self.identical else "differs from the recording"
+        out.append(f"{self.ticks} ticks re-run in {self.wall_s:.2f} s{speed}: {verdict}")
+        return out
+
+    def as_json(self) -> dict:
+        return {"ticks": self.ticks, "commands": sum(g.commands for g in self.goals),
+                "max_command_diff": self.max_command_diff, "max_jacobian_diff": self.max_jacobian_diff,
+                "identical": self.identical, "first_divergence": self.first_divergence,
+                "goal_time_s": round(self.goal_time_s, 6), "wall_s": round(self.wall_s, 4),
+                "goals": [asdict(g) for g in self.goals], "skipped": self.skipped, "notes": self.notes}
+
+
+class _Index:
+    """Messages looked up by a number, the one logged nearest in time winning (numbers restart with a service)."""
+
+    def __init__(self):
+        self._by: dict[int, list[tuple[int, object]]] = defaultdict(list)
+
+    def add(self, number: int | None, log_time_ns: int, message) -> None:
+        if number is not None:
+            self._by[number].append((log_time_ns, message))
+
+    def near(self, number: int | None, log_time_ns: int):
+        found = self._by.get(number) if number is not None else None
+        if not found:
+            return None
+        return min(found, key=lambda entry: abs(entry[0] - log_time_ns))[1]
+
+
+def _diff(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        return float("inf")
+    return float(np.max(np.abs(a - b))) if a.size else 0.0
+
+
+@dataclass
+class _Estimator:
+    """A JacobianServer built from the estimator's recorded settings (or overrides)."""
+
+    settings: dict
+    server: object
+
+
+class _Rerun:
+    def __init__(self, controller_over: dict, model_path: Path | None, online_over: dict):
+        self.controller_over, self.model_path, self.online_over = controller_over, model_path, online_over
+        self.notes: list[str] = []
+        self.controller_settings: dict | None = None
+        self.estimator_settings: dict | None = None
+        self._estimator: _Estimator | None = None
+
+    # -- the cores, built as the services build them --------------------------------------------------------
+
+    def controller_config(self, task: str) -> ControllerConfig:
+        if self.controller_settings is None:
+            base = {**controller_settings(task), "task": task}
+            note = "no controller settings recorded (a recording older than ServiceHealth.settings): the task's reported settings"
+            if note not in self.notes:
+                self.notes.append(note)
+        else:
+            base = self.controller_settings
+        return ControllerConfig.model_validate(merged(base, self.controller_over))
+
+    def estimator(self, task: str):
+        from services.estimator.adaptive import OnlineConfig, load_adaptive
+        from services.estimator.service import JacobianServer
+        from services.tuned import online_settings
+
+        recorded = dict(self.estimator_settings or {})
+        if not recorded:
+            recorded = {"task": task, "online": online_settings(task), "reset_on_new_goal": True}
+            self.notes.append("no estimator settings recorded: the task's reported online settings and its shipped model")
+        settings = {**recorded, "online": merged(recorded.get("online", {}), self.online_over),
+                    "model_path": str(self.model_path) if self.model_path else recorded.get("model_path")}
+        if self._estimator is None or self._estimator.settings != settings:
+            path = settings["model_path"]
+            if path and not Path(path).exists():
+                self.notes.append(f"the recorded model {path} is not here: the shipped model of task {task}")
+                path = None
+            est = load_adaptive(task, path, OnlineConfig.model_validate(settings["online"]))
+            version = recorded.get("model_version")
+            if version and not self.model_path and est.version != version:
+                self.notes.append(f"the recording used model {version}; re-running with {est.version}")
+            self._estimator = _Estimator(settings, JacobianServer(est, bool(settings.get("reset_on_new_goal", True))))
+        return self._estimator.server
+
+
+def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_over: dict | None = None,
+          model_path: Path | None = None, online_over: dict | None = None) -> RerunReport:
+    """Re-run every goal recorded in `paths`; `controller_over` (ControllerConfig fields), `model_path` and
+    `online_over` (the estimator's OnlineConfig fields) replace the recorded settings. NotRerunnable when the
+    recording has no tick inputs (recorded before ControllerStatus.inputs existed)."""
+    import torch
+
+    torch.set_num_threads(1)  # as the estimator service: the same BLAS path, the same bits
+    wall0 = time.perf_counter()
+    skipped: Counter[str] = Counter()
+    records = list(typed_records(paths, rig, RERUN_KEYS, skipped))
+    states, commands, replies = _Index(), _Index(), _Index()
+    features = {keys.FEATURES_TWIN.suffix: _Index(), keys.FEATURES_VISION.suffix: _Index()}
+    for r in records:
+        msg = r.message
+        if isinstance(msg, EndEffectorState):
+            states.add(msg.seq, r.log_time_ns, msg)
+        elif isinstance(msg, FeaturePositions):
+            features[r.key.suffix].add(msg.seq, r.log_time_ns, msg)
+        elif isinstance(msg, VelocityCommand):
+            commands.add(msg.seq, r.log_time_ns, msg)
+        elif isinstance(msg, JacobianReply):
+            replies.add(msg.tick, r.log_time_ns, msg)
+    if not any(isinstance(r.message, ControllerStatus) and r.message.inputs is not None for r in records):
+        raise NotRerunnable("no controller tick in this recording says what it computed from (ControllerStatus.inputs): "
+                            "it was recorded before dlo recorded tick inputs, or no goal ran; record it again")
+    run = _Rerun(controller_over or {}, model_path, online_over or {})
+    shapes: dict[str, GoalShape] = {}
+    goals: list[GoalRerun] = []
+    current: tuple[GoalRerun, GoalStepper, GoalScore, ControllerConfig] | None = None
+    task = next((r.message.task for r in records if isinstance(r.message, (EndEffectorState, VelocityCommand))), None)
+    goal_time_s = 0.0
+    last_goal_time_s = 0.0
+    for r in records:
+        msg = r.message
+        if isinstance(msg, ServiceHealth):
+            if msg.state == "running" and msg.settings is not None:
+                if r.key is CONTROLLER_HEALTH:
+                    run.controller_settings = msg.settings
+                    task = msg.settings.get("task", task)
+                else:
+                    run.estimator_settings = msg.settings
+        elif isinstance(msg, GoalShape):
+            shapes[msg.goal_id] = msg
+        elif isinstance(msg, GoalResponse) and msg.accepted:
+            goal_time_s += last_goal_time_s
+            last_goal_time_s = 0.0
+            current = _start_goal(run, msg, shapes.get(msg.goal_id), task, goals)
+        elif isinstance(msg, GoalOutcome):
+            if current is not None and current[0].goal_id == msg.goal_id:
+                current[0].recorded_outcome = msg.result or ("succeeded" if msg.success else "failed")
+                current = None
+        elif isinstance(msg, ControllerStatus) and current is not None and msg.goal_id == current[0].goal_id:
+            if msg.inputs is not None:
+                last_goal_time_s = max(last_goal_time_s, msg.inputs.goal_time_s)
+            _tick(run, current, msg, r.log_time_ns, states, features, commands, replies)
+    goal_time_s += last_goal_time_s
+    return RerunReport(goals, dict(skipped), run.notes, goal_time_s, time.perf_counter() - wall0)
+
+
+def _start_goal(run: _Rerun, response: GoalResponse, shape: GoalShape | None, task: str | None,
+                goals: list[GoalRerun]):
+    goal = GoalRerun(response.goal_id)
+    goals.append(goal)
+    if shape is None or task is None:
+        goal.notes.append("its GoalShape (or the task) was not recorded: not re-run")
+        return None
+    cfg = run.controller_config(task)
+    spec = task_spec(cfg.task)
+    lo, hi = cfg.workspace()
+    m = response.features_m or cfg.features_m
+    if response.features_m is None:
+        goal.notes.append(f"the response does not say how many features the goal was validated against: {m} assumed")
+    limits = ObjectLimits(m=m, l=spec.l, length_m=response.length_m, workspace_min_m=lo, workspace_max_m=hi)
+    try:
+        valid = validate_goal(shape, limits)
+    except GoalRejected as e:
+        goal.notes.append(f"today's validation rejects it: {e}")
+        goal.differs(0, 0.0, "goal rejected", reason=str(e))
+        return None
+    stepper = GoalStepper(spec, cfg, valid, m=limits.m, length_m=limits.length_m)
+    return goal, stepper, cfg.goal_score(valid.tolerance_m, valid.time_budget_s), cfg
+
+
+def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, states: _Index, features: dict,
+          commands: _Index, replies: _Index) -> None:
+    """One recorded tick, as ControllerService._compute and _act do it."""
+    goal, stepper, score, cfg = current
+    inputs = status.inputs
+    if inputs is None:  # a hold before any sample was used
+        if status.phase == "holding":
+            stepper.forget()
+        return
+    state = states.near(inputs.state_seq, log_time_ns)
+    feats = features[keys.FEATURES_TWIN.suffix if cfg.features_source == "twin" else keys.FEATURES_VISION.suffix]
+    feats = feats.near(inputs.features_seq, log_time_ns)
+    if state is None or feats is None:
+        goal.notes.append(f"tick {status.tick}: its {'robot state' if state is None else 'features'} was not recorded")
+        stepper.forget()
+        return
+    goal.ticks += 1
+    t = inputs.goal_time_s
+    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg.period_s)
+    score.observe(t, task_error_norm(stepper.task_error(sample)))
+    if score.ended != (inputs.reached == "scored"):
+        goal.decision_mismatches += 1
+        goal.differs(status.tick, t, "goal end", recorded=inputs.reached == "scored", rerun=score.ended)
+    if score.ended:
+        return
+    request = stepper.request(sample, goal.goal_id)
+    request.tick = status.tick
+    if inputs.reached in ("queried", "commanded"):
+        reply = run.estimator(cfg.task).handle(request)
+        recorded_reply = replies.near(status.tick, log_time_ns)
+        if recorded_reply is not None and recorded_reply.ok and reply.ok:
+            d = _diff(reply.jacobian, recorded_reply.jacobian)
+            goal.max_jacobian_diff = max(goal.max_jacobian_diff, d)
+            if d > 0:
+                goal.differs(status.tick, t, "jacobian", max_abs_diff=d)
+        if inputs.reached == "commanded":
+            r_dot = None
+            if reply.ok:
+                try:
+                    r_dot = stepper.command(sample, np.asarray(reply.jacobian, dtype=float), t)
+                except ValueError:
+                    pass
+            recorded = commands.near(inputs.command_seq, log_time_ns)
+            if r_dot is None:
+                goal.decision_mismatches += 1
+                goal.differs(status.tick, t, "command", recorded="commanded", rerun=reply.error or "control law error")
+            elif recorded is not None:
+                goal.commands += 1
+                d = _diff(r_dot, recorded.r_dot)
+                goal.max_command_diff = max(goal.max_command_diff, d)
+                if d > 0:
+                    goal.differs(status.tick, t, "command", max_abs_diff=d, recorded=list(recorded.r_dot),
+                                 rerun=[float(v) for v in r_dot])
+            if status.stage and stepper.stage != status.stage:
+                goal.stage_mismatches += 1
+                goal.differs(status.tick, t, "stage", recorded=status.stage, rerun=stepper.stage)
+    if status.phase == "running":
+        stepper.accept(sample)
+    else:
+        stepper.forget()
