@@ -15,9 +15,42 @@ from services.options import bus_options
 TASK = click.Choice(sorted(TASKS))
 
 
+mcap_paths = click.Path(exists=True, path_type=Path)
+
+
+def _load_data(task: str | None, data_path: Path | None, mcap: tuple[Path, ...], rig: str):
+    """Samples of a `dlo collect` file, of recordings (their logged transitions), or of both; ClickException
+    when neither is given or they do not fit."""
+    from services.estimator.recorded import recorded_samples
+    from services.estimator.samples import concatenated, load_samples
+
+    if data_path is None and not mcap:
+        raise click.UsageError("give --data FILE or --mcap/--from-mcap PATH")
+    parts = []
+    if data_path is not None:
+        parts.append(load_samples(data_path))
+        task = task or parts[0].task
+    if mcap:
+        if task is None:
+            raise click.UsageError("--task is needed to read transitions from recordings")
+        try:
+            parts.append(recorded_samples(mcap, task, rig))
+        except ValueError as e:
+            raise click.ClickException(str(e)) from None
+    try:
+        return concatenated(parts)
+    except ValueError as e:
+        raise click.ClickException(str(e)) from None
+
+
 @click.command()
-@click.option("--data", "data_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
+@click.option("--data", "data_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Training set written by `dlo collect`.")
+@click.option("--from-mcap", "mcap", type=mcap_paths, multiple=True,
+              help="Recordings (a .mcap or a directory; repeat for more) whose logged transitions are training data: "
+                   "a rig's own motion as offline data (alone or added to --data).")
+@click.option("--task", type=TASK, default=None, help="Task of the --from-mcap transitions (default: that of --data).")
+@click.option("--rig", envvar="DLO_RIG", default="sim", show_default=True, help="Rig of the recorded keys (env DLO_RIG).")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Checkpoint to write (.pt).")
 @click.option("--val-data", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Separate validation set (e.g. held-out objects); default: hold out --val-fraction of --data.")
@@ -38,7 +71,7 @@ TASK = click.Choice(sorted(TASKS))
 @click.option("--threads", type=int, default=1, show_default=True,
               help="torch CPU threads (more than 1 is much slower when the machine is busy).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train(data_path, out, val_data, val_fraction, q, epochs, batch_size, lr, representation, width_scale, angular_scale,
+def train(data_path, mcap, task, rig, out, val_data, val_fraction, q, epochs, batch_size, lr, representation, width_scale, angular_scale,
           seed, threads, quiet):
     """Train the RBFN Jacobian model (paper §III-B) on collected transitions.
 
@@ -50,20 +83,20 @@ def train(data_path, out, val_data, val_fraction, q, epochs, batch_size, lr, rep
     Examples:
       dlo train --data data/train-2d.npz --out models/rbfn-2d.pt
       dlo train --data data/train-3d.npz --val-data data/test-3d.npz --out models/rbfn-3d.pt --seed 1
+      dlo train --from-mcap runs/rec --task 2d --out models/rig-2d.pt          trained on a rig's own runs
     """
     from services.estimator.model import save_checkpoint
-    from services.estimator.samples import load_samples
     from services.estimator.training import TrainConfig, split, train_rbfn
 
     cfg = TrainConfig(q=q, epochs=epochs, batch_size=batch_size, lr=lr, representation=representation,
                       width_scale=width_scale, angular_scale=angular_scale, seed=seed,
                       threads=threads, val_fraction=0.0 if val_data else val_fraction)
-    samples = load_samples(data_path)
+    samples = _load_data(task, data_path, mcap, rig)
     if val_data:
         train_set, val_set = samples, load_samples(val_data)
     else:
         train_set, val_set = split(samples, cfg.val_fraction, seed)
-    click.echo(f"{data_path.name}: task {samples.task}, {len(train_set)} training samples"
+    click.echo(f"{samples.source.get('file')}: task {samples.task}, {len(train_set)} training samples"
                + (f", {len(val_set)} validation samples" if val_set is not None else ""))
     model, report = train_rbfn(train_set, cfg, val=val_set, progress=not quiet)
     if val_data:
@@ -85,35 +118,39 @@ def model():
 @click.option("--task", type=TASK, required=True)
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Checkpoint; default: the shipped model of the task.")
-@click.option("--data", "data_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True)
+@click.option("--data", "data_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Test set written by `dlo collect`.")
+@click.option("--mcap", type=mcap_paths, multiple=True,
+              help="Recordings (a .mcap or a directory; repeat for more) whose logged transitions are the test set.")
+@click.option("--rig", envvar="DLO_RIG", default="sim", show_default=True, help="Rig of the recorded keys (env DLO_RIG).")
 @click.option("--translate-m", type=float, default=0.0, show_default=True,
               help="Move the whole test scene by this much along each axis first (the paper's +0.2 m test).")
 @click.option("--floor-m-s", type=float, default=1e-3, show_default=True,
               help="Samples with ‖ẋ‖ below this are left out (their relative error is meaningless).")
-def model_eval(task, model_path, data_path, translate_m, floor_m_s):
+def model_eval(task, model_path, data_path, mcap, rig, translate_m, floor_m_s):
     """Relative error ‖ẋ − Ĵṙ‖ / ‖ẋ‖ of a model on a dataset, as one JSON line.
 
     \b
     Examples:
       dlo model eval --task 2d --data data/test-2d.npz
       dlo model eval --task 3d --model models/rbfn-3d.pt --data data/test-3d.npz --translate-m 0.2
+      dlo model eval --task 2d --mcap runs/rec          on the transitions the rig made in a recorded run
     """
     from services.estimator.model import load_checkpoint, shipped_model_path
-    from services.estimator.samples import load_samples
     from services.estimator.training import evaluate
 
     path = model_path or shipped_model_path(task)
     m = load_checkpoint(path)
     if m.task != task:
         raise click.ClickException(f"{path} is a model of task {m.task}, not {task}")
-    samples = load_samples(data_path)
+    samples = _load_data(task, data_path, mcap, rig)
     if samples.task != task:
         raise click.ClickException(f"{data_path} holds task {samples.task}, not {task}")
     if translate_m:
         samples = samples.translated(translate_m)
     result = evaluate(m, samples, floor_m_s)
     click.echo(json.dumps({**result, "task": task, "model": str(path), "model_version": m.version,
-                           "data": data_path.name, "translate_m": translate_m}))
+                           "data": samples.source.get("file"), "translate_m": translate_m}))
 
 
 @click.group()

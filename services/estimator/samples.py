@@ -52,6 +52,28 @@ class Samples:
         return np.flatnonzero(same & (self.step[1:] == self.step[:-1] + 1))
 
 
+def concatenated(parts: list[Samples]) -> Samples:
+    """One Samples of several of one task and one dt (episodes renumbered so they stay apart)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    if any(p.task != first.task for p in parts) or any(abs(p.dt_s - first.dt_s) > 1e-9 for p in parts):
+        raise ValueError("the data sets differ in task or step duration: " +
+                         ", ".join(f"{p.source.get('file')} ({p.task}, {p.dt_s:g} s)" for p in parts))
+    episodes, offset = [], 0
+    for p in parts:
+        e = p.episode if p.episode is not None else np.zeros(len(p), int)
+        episodes.append(e + offset)
+        offset += int(e.max()) + 1 if len(e) else 0
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    steps = [p.step if p.step is not None else np.arange(len(p)) for p in parts]
+    return Samples(task=first.task, x=cat("x"), x_dot=cat("x_dot"), r_dot=cat("r_dot"), ends_pos=cat("ends_pos"),
+                   ends_quat=cat("ends_quat"), dlo_id=cat("dlo_id"), episode=np.concatenate(episodes),
+                   step=np.concatenate(steps), dt_s=first.dt_s,
+                   source={"file": " + ".join(str(p.source.get("file")) for p in parts),
+                           "samples": sum(len(p) for p in parts), "parts": [p.source for p in parts]})
+
+
 def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

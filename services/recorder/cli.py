@@ -155,6 +155,59 @@ def plot_command(paths: tuple[Path, ...], png: Path | None, rig: str):
     click.echo(f"plot: {plotted.png}")
 
 
+@record.command("report")
+@click.argument("paths", metavar="PATH...", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="A JSON list of objects, one per goal.")
+@click.option("--csv", "as_csv", is_flag=True, help="CSV with a header line.")
+@click.option("--rig", envvar="DLO_RIG", default=DEFAULT_RIG, show_default=True,
+              help="Rig whose keys (dlo/RIG/...) are reported (env DLO_RIG).")
+def report_command(paths: tuple[Path, ...], as_json: bool, as_csv: bool, rig: str):
+    """One row per goal across any number of recordings: how it ended and how the loop ran meanwhile.
+
+    Columns: recording; goal_id; outcome (succeeded, failed, preempted, cancelled, rejected, or running when
+    no outcome was recorded); success; final_error_cm; task_time_s (until the error first fell under the
+    tolerance); ticks and commands of the goal; clipped_steps (the safety layer changed the command);
+    refused_steps (zero velocity applied for a non-zero command); faults (robot faults latched while it
+    ran); latency_p50_ms and latency_p99_ms (robot state to command); tick_jitter_ms (standard deviation of
+    the tick period); reason. Each PATH (a .mcap, a .mcap.part or a directory) is one recording, read as a
+    stream: memory stays flat however large the recordings are.
+
+    \b
+    Examples:
+      dlo record report runs/rec
+      dlo record report runs/day1/ runs/day2/ --csv > goals.csv
+      dlo record report runs/rec --json | python -m json.tool
+    """
+    import csv
+    import json
+
+    from services.recorder.goal_report import COLUMNS, goal_rows, report_topics
+    from services.recorder.reader import is_mcap, read_messages, recording_files
+
+    if as_json and as_csv:
+        raise click.UsageError("--json and --csv exclude each other")
+    not_mcap = [str(f) for p in paths for f in recording_files(p) if not is_mcap(f)]
+    if not_mcap:
+        raise click.ClickException(f"not an MCAP file: {', '.join(not_mcap)}")
+    topics = report_topics(rig)
+    rows = (row for p in paths for row in goal_rows(read_messages(p, topics=topics), rig, recording=str(p)))
+    if as_json:
+        click.echo(json.dumps(list(rows)))
+    elif as_csv:
+        writer = csv.DictWriter(sys.stdout, fieldnames=COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    else:
+        count = 0
+        for row in rows:
+            count += 1
+            cells = [f"{k}={'-' if row[k] is None else row[k]}" for k in COLUMNS[2:-1]]
+            click.echo(f"{row['recording']} {row['goal_id']}: " + " ".join(cells)
+                       + (f" ({row['reason'][:80]})" if row["reason"] else ""))
+        if not count:
+            click.echo(f"no goal on rig {rig} in {', '.join(map(str, paths))}")
+
+
 @record.command("examples")
 @click.option("--count", type=int, default=10, show_default=True, help="Examples per key.")
 @click.option("--rate-hz", type=float, default=0.0, show_default=True, help="Rounds per second (0: as fast as possible).")
