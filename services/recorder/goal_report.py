@@ -45,6 +45,7 @@ class _Goal:
     refused: int = 0
     faults: int = 0
     fault: str = ""  # the fault latched now (counted once per latch)
+    answered: bool = False  # its GoalResponse was read
 
     def finish(self) -> dict:
         lat = np.asarray(self.latencies_s) * 1000
@@ -72,32 +73,40 @@ def goal_rows(records: Iterable[tuple[str, int, dict]], rig: str = DEFAULT_RIG, 
     ends (its outcome, its rejection, or the end of the records). The robot's states and faults count toward
     the newest goal; a preempted goal stays open until its outcome arrives."""
     topic = {k: k.on(rig) for k in REPORT_KEYS}
-    goals: dict[str, _Goal] = {}  # open goals by id, oldest first
+    goals: list[_Goal] = []  # open goals, oldest first (a replaced goal's outcome comes after its successor)
     sent: dict[int, np.ndarray] = {}  # command seq → ṙ, for the states that answer them
+
+    def oldest(goal_id, wants=lambda g: True) -> _Goal | None:
+        return next((g for g in goals if g.goal_id == goal_id and wants(g)), None)
+
     for t, _, msg in records:
         if t == topic[keys.GOAL]:
-            goal_id = str(msg.get("goal_id", ""))
-            if goal_id in goals:  # the same id again: the old one is over
-                yield goals.pop(goal_id).finish()
-            goals[goal_id] = _Goal(recording, goal_id)
+            goals.append(_Goal(recording, str(msg.get("goal_id", ""))))
             continue
         if not goals:
             continue
-        newest = next(reversed(goals.values()))
-        goal = goals.get(str(msg.get("goal_id", "")))
+        newest = goals[-1]
+        goal_id = str(msg.get("goal_id", ""))
         if t == topic[keys.GOAL_RESPONSE]:
-            if goal is not None and not msg.get("accepted", True):
-                goal.row.update(outcome="rejected", success=False, reason=msg.get("reason", ""))
-                yield goals.pop(goal.goal_id).finish()
+            goal = oldest(goal_id, lambda g: not g.answered)
+            if goal is not None:
+                goal.answered = True
+                if not msg.get("accepted", True):
+                    goal.row.update(outcome="rejected", success=False, reason=msg.get("reason", ""))
+                    goals.remove(goal)
+                    yield goal.finish()
         elif t == topic[keys.GOAL_OUTCOME]:
+            goal = oldest(goal_id, lambda g: g.answered) or oldest(goal_id)
             if goal is not None:
                 err, task_time = msg.get("final_error_m"), msg.get("task_time_s")
                 goal.row.update(outcome=msg.get("result") or ("succeeded" if msg.get("success") else "failed"),
                                 success=bool(msg.get("success")), reason=msg.get("reason", ""),
                                 final_error_cm=None if err is None else round(err * 100, 4),
                                 task_time_s=None if task_time is None else round(task_time, 4))
-                yield goals.pop(goal.goal_id).finish()
+                goals.remove(goal)
+                yield goal.finish()
         elif t == topic[keys.CONTROLLER_STATUS]:
+            goal = next((g for g in reversed(goals) if g.goal_id == goal_id), None)
             if goal is not None and msg.get("phase") in ("running", "holding"):
                 goal.ticks += 1
                 if msg.get("tick_latency_s") is not None:
@@ -108,13 +117,13 @@ def goal_rows(records: Iterable[tuple[str, int, dict]], rig: str = DEFAULT_RIG, 
             if len(sent) > 1000:  # states answer the newest commands: old ones are not needed
                 sent.clear()
             sent[msg.get("seq")] = np.asarray(msg.get("r_dot", ()), dtype=float)
-            if goal is not None:
-                goal.commands += 1
+            if newest.goal_id == goal_id:
+                newest.commands += 1
         elif t == topic[keys.ROBOT_STATE]:
             newest.clipped += bool(msg.get("clipped"))
             newest.refused += refused(sent.get(msg.get("command_seq")), np.asarray(msg.get("r_dot_applied", ()), dtype=float))
             newest.fault_seen(msg.get("fault", ""))
         elif t == topic[keys.ROBOT_FAULT]:
             newest.fault_seen(msg.get("fault", ""))
-    for goal in goals.values():
+    for goal in goals:
         yield goal.finish()
