@@ -13,6 +13,7 @@ COMMANDS: dict[str, str] = {
     "credentials": "services.bus.credentials_cli:credentials",
     "record": "services.recorder.cli:record",
     "replay": "services.replay.cli:replay",
+    "foxglove": "services.foxglove.cli:foxglove",
     "schemas": "services.schemas_cli:schemas",
     "robot-io": "services.robot_io.cli:robot_io",
     "goals": "services.robot_io.cli:goals",

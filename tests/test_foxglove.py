@@ -1,0 +1,86 @@
+"""The Foxglove bridge, subscribed to as the app does (Foxglove WebSocket protocol), on a real bus; the layout."""
+
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+import threading
+import time
+
+from websockets.sync.client import connect
+
+from conftest import ROOT, dlo_process, free_port, stop_process, wait_for_port
+from schemas import keys
+from schemas import messages as m
+
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+
+def test_the_bridge_serves_bus_messages_and_the_scene_to_a_websocket_client(bus, router):
+    port = free_port()
+    proc = dlo_process("foxglove", "bridge", "--port", str(port), "--connect", router,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    stop = threading.Event()
+    features = m.FeaturePositions(source="twin", seq=7, positions=[[0.0, 0.0], [0.1, 0.05], [0.2, 0.0]])
+    goal = m.GoalShape(goal_id="g", positions=[[0.0, 0.1], [0.1, 0.15], [0.2, 0.1]])
+    features_pub, goal_pub = bus.publisher(keys.FEATURES_TWIN), bus.publisher(keys.GOAL)
+
+    def publish():  # until the test has what it waits for: the bridge makes a channel at a key's first message
+        while not stop.wait(0.05):
+            goal_pub.put(goal)
+            features_pub.put(features)
+
+    publisher = threading.Thread(target=publish)
+    try:
+        wait_for_port(port, timeout_s=30)
+        publisher.start()
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, open_timeout=10) as ws:
+            channels: dict[str, dict] = {}
+            subscribed: dict[int, str] = {}
+            got: dict[str, bytes] = {}
+            wanted = {"dlo/sim/features/twin", "dlo/sim/foxglove/scene"}
+            deadline = time.monotonic() + 30
+            while set(got) != wanted and time.monotonic() < deadline:
+                frame = ws.recv(timeout=max(0.1, deadline - time.monotonic()))
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg.get("op") == "advertise":
+                        for ch in msg["channels"]:
+                            channels[ch["topic"]] = ch
+                            if ch["topic"] in wanted:
+                                sub_id = len(subscribed) + 1
+                                subscribed[sub_id] = ch["topic"]
+                                ws.send(json.dumps({"op": "subscribe",
+                                                    "subscriptions": [{"id": sub_id, "channelId": ch["id"]}]}))
+                elif frame[0] == 0x01:  # message data: opcode, subscription id, log time, payload
+                    sub_id, _log_time = struct.unpack_from("<IQ", frame, 1)
+                    got.setdefault(subscribed[sub_id], frame[13:])
+    finally:
+        stop.set()
+        if publisher.is_alive():
+            publisher.join()
+        stop_process(proc)
+    assert set(got) == wanted, (sorted(channels), sorted(got))
+    assert channels["dlo/sim/features/twin"]["encoding"] == "json"
+    assert channels["dlo/sim/features/twin"]["schemaName"] == "dlo.FeaturePositions/v1"
+    assert m.FeaturePositions.model_validate_json(got["dlo/sim/features/twin"]) == features
+    assert channels["dlo/sim/foxglove/scene"]["schemaName"] == "foxglove.SceneUpdate"
+    scene = got["dlo/sim/foxglove/scene"]  # protobuf: the entity ids and the frame appear as strings
+    assert b"shape" in scene and b"goal" in scene and b"world" in scene
+
+
+def test_the_shipped_layout_names_topics_the_stack_publishes():
+    layout = json.loads((ROOT / "deploy" / "foxglove" / "dlo-layout.json").read_text())
+    text = json.dumps(layout["configById"])
+    assert "dlo/sim/foxglove/scene" in text
+    for key in (keys.CONTROLLER_STATUS, keys.ROBOT_COMMAND):
+        assert f'\\"{key.on()}\\"' in text
+    panels = set(layout["configById"])
+    assert panels == set(_leaves(layout["layout"]))
+
+
+def _leaves(node):
+    if isinstance(node, str):
+        return [node]
+    return _leaves(node["first"]) + _leaves(node["second"])
