@@ -17,7 +17,7 @@ from pydantic import ValidationError
 
 from schemas.base import Message
 from schemas.keys import Key
-from services.recorder.reader import read_messages
+from services.recorder.reader import iter_file, recording_files
 
 
 @dataclass(frozen=True)
@@ -32,12 +32,15 @@ def typed_records(paths: Iterable[str | Path], rig: str, keys: Iterable[Key],
     """Every record of `keys` on `rig` in `paths` (files or directories, in the order given), decoded."""
     by_topic = {k.on(rig): k for k in keys}
     for path in paths:
-        for topic, log_time_ns, data in read_messages(path, topics=set(by_topic)):
-            key = by_topic[topic]
-            try:
-                message = key.message.model_validate(data)
-            except ValidationError:
-                if skipped is not None:
-                    skipped[topic] += 1
-                continue
-            yield Typed(key, log_time_ns, message)
+        for file in recording_files(path):
+            for _, channel, record in iter_file(file):
+                key = by_topic.get(channel.topic)
+                if key is None:
+                    continue
+                try:
+                    message = key.message.model_validate_json(record.data)
+                except ValidationError:
+                    if skipped is not None:
+                        skipped[channel.topic] += 1
+                    continue
+                yield Typed(key, record.log_time, message)
