@@ -324,9 +324,10 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
         return
     request = stepper.request(sample, goal.goal_id)
     request.tick = status.tick
-    if inputs.reached in ("queried", "commanded"):
+    recorded_reply = replies.near(status.tick, log_time_ns)
+    # a query the controller gave up on may never have reached the estimator: its reply log says
+    if inputs.reached == "commanded" or (inputs.reached == "queried" and recorded_reply is not None):
         reply = run.estimator(cfg.task).handle(request)
-        recorded_reply = replies.near(status.tick, log_time_ns)
         if recorded_reply is not None and recorded_reply.ok and reply.ok:
             d = _diff(reply.jacobian, recorded_reply.jacobian)
             goal.max_jacobian_diff = max(goal.max_jacobian_diff, d)
