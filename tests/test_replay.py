@@ -98,6 +98,19 @@ def test_model_eval_scores_the_model_on_the_recorded_transitions(sim_recording):
     assert 0 < result["relative_error"] < 1
 
 
+def test_train_from_mcap_makes_a_model_of_the_recorded_motion(sim_recording, tmp_path):
+    model = tmp_path / "rig-2d.pt"
+    out = dlo("train", "--from-mcap", str(sim_recording), "--task", "2d", "--out", str(model), "--q", "8",
+              "--epochs", "2", "--quiet")
+    assert out.returncode == 0 and model.exists(), out.stdout + out.stderr
+    assert "training samples" in out.stdout and str(sim_recording) in out.stdout
+    scored = dlo("model", "eval", "--task", "2d", "--model", str(model), "--mcap", str(sim_recording))
+    assert scored.returncode == 0 and json.loads(scored.stdout)["samples"] > 50, scored.stdout + scored.stderr
+    # and a re-run with it differs from the recording in its Jacobians
+    rerun = dlo("replay", "rerun", str(sim_recording), "--model", str(model), "--json")
+    assert rerun.returncode == 1 and json.loads(rerun.stdout)["max_jacobian_diff"] > 0, rerun.stdout + rerun.stderr
+
+
 def test_replay_play_under_another_rig_delivers_every_message_of_the_topics_in_order(sim_recording, router):
     recorded = [(r.topic, r.log_time_ns) for r in read_messages(sim_recording)
                 if r.topic.startswith("dlo/sim/robot/")]
