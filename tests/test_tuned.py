@@ -50,7 +50,7 @@ def run_controller_cli(monkeypatch, *args) -> object:
 
     @contextlib.contextmanager
     def no_bus(*_args, **_kw):
-        yield type("Svc", (), {"announce": lambda self: None, "log": logging.getLogger("test")})()
+        yield type("Svc", (), {"announce": lambda self, settings=None: None, "log": logging.getLogger("test")})()
 
     monkeypatch.setattr(controller_service, "ControllerService", Captured)
     monkeypatch.setattr(controller_cli, "run_service", no_bus)
