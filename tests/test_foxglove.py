@@ -51,8 +51,14 @@ def test_the_bridge_serves_bus_messages_and_the_scene_to_a_websocket_client(bus,
                             if ch["topic"] in wanted:
                                 sub_id = len(subscribed) + 1
                                 subscribed[sub_id] = ch["topic"]
-                                ws.send(json.dumps({"op": "subscribe",
-                                                    "subscriptions": [{"id": sub_id, "channelId": ch["id"]}]}))
+                                subscribe(ws, sub_id, ch["id"])
+                    # the server may answer a subscription sent right after the advertisement with "Unknown
+                    # channel ID" (the app subscribes later, when a panel asks): subscribe again
+                    elif msg.get("op") == "status" and msg.get("message", "").startswith("Unknown channel ID: "):
+                        channel_id = int(msg["message"].rsplit(" ", 1)[1])
+                        topic = next(t for t, ch in channels.items() if ch["id"] == channel_id)
+                        if topic in wanted:
+                            subscribe(ws, next(i for i, t in subscribed.items() if t == topic), channel_id)
                 elif frame[0] == 0x01:  # message data: opcode, subscription id, log time, payload
                     sub_id, _log_time = struct.unpack_from("<IQ", frame, 1)
                     got.setdefault(subscribed[sub_id], frame[13:])
@@ -70,17 +76,18 @@ def test_the_bridge_serves_bus_messages_and_the_scene_to_a_websocket_client(bus,
     assert b"shape" in scene and b"goal" in scene and b"world" in scene
 
 
-def test_the_shipped_layout_names_topics_the_stack_publishes():
-    layout = json.loads((ROOT / "deploy" / "foxglove" / "dlo-layout.json").read_text())
-    text = json.dumps(layout["configById"])
-    assert "dlo/sim/foxglove/scene" in text
+def subscribe(ws, sub_id: int, channel_id: int) -> None:
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": channel_id}]}))
+
+
+def test_the_shipped_layout_is_the_generated_one_and_names_the_stack_topics():
+    from services.foxglove.layout import layout_json
+
+    shipped = (ROOT / "deploy" / "foxglove" / "dlo-layout.json").read_text()
+    assert shipped == layout_json("sim", "2d")  # regenerate: dlo foxglove layout --out deploy/foxglove/dlo-layout.json
+    text = json.dumps(json.loads(shipped))
+    assert "dlo/sim/foxglove/scene" in text and "ThreeDee" in text
     for key in (keys.CONTROLLER_STATUS, keys.ROBOT_COMMAND):
         assert f'\\"{key.on()}\\"' in text
-    panels = set(layout["configById"])
-    assert panels == set(_leaves(layout["layout"]))
-
-
-def _leaves(node):
-    if isinstance(node, str):
-        return [node]
-    return _leaves(node["first"]) + _leaves(node["second"])
+    lab = json.loads(layout_json("lab", "3d"))
+    assert "dlo/lab/foxglove/scene" in json.dumps(lab) and "dlo/sim/" not in json.dumps(lab)

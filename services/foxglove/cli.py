@@ -20,7 +20,8 @@ def foxglove():
     """Look at the loop in Foxglove (https://foxglove.dev): live, or from recordings.
 
     The layout deploy/foxglove/dlo-layout.json (import it in the app: Layouts, Import from file) shows the
-    shape against the goal in 3D (dlo/<rig>/foxglove/scene), the task error and the commands.
+    shape against the goal in 3D (dlo/<rig>/foxglove/scene), the task error, the commands and the
+    controller's status; `dlo foxglove layout` writes it for another rig or task.
     """
 
 
@@ -75,6 +76,28 @@ def _log_time_ns() -> int:
     import time
 
     return time.time_ns()
+
+
+@foxglove.command("layout")
+@click.option("--rig", envvar="DLO_RIG", default=DEFAULT_RIG, show_default=True, help="Rig whose topics it shows.")
+@click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True,
+              help="Task whose DoF the commands panel names.")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="File to write (default: print it).")
+def layout_command(rig, task, out):
+    """The Foxglove layout for a rig and task (deploy/foxglove/dlo-layout.json is that of rig sim, task 2d).
+
+    \b
+    Example:  dlo foxglove layout --rig lab --task 3d --out lab-3d-layout.json
+    """
+    from services.foxglove.layout import layout_json
+
+    text = layout_json(rig, task)
+    if out is None:
+        click.echo(text, nl=False)
+    else:
+        out.write_text(text)
+        click.echo(f"layout of rig {rig}, task {task} -> {out}")
 
 
 @foxglove.command("convert")
