@@ -105,9 +105,10 @@ def rerun_command(paths, model_path, config_path, rig, as_json):
     settings on real data. The motion stays the recorded one (open loop).
 
     --json prints one line: ticks, commands, max_command_diff (m/s or rad/s), max_jacobian_diff,
-    identical, first_divergence (goal_id, tick, goal_time_s, what, by how much), goal_time_s, wall_s,
-    goals (the same per goal) and notes. Exit status: 0 identical, 1 they differ, 2 not re-runnable
-    (recorded before tick inputs were, or no goal ran).
+    identical, first_divergence (goal_id, tick, goal_time_s, what, by how much), goals_not_rerun,
+    goal_time_s, wall_s, goals (the same per goal) and notes. Exit status: 0 identical (every goal re-run,
+    nothing differs), 1 they differ or a goal could not be re-run (its GoalShape was not recorded),
+    2 not re-runnable at all (recorded before tick inputs were, or no goal ran).
 
     \b
     Examples:

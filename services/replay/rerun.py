@@ -68,6 +68,8 @@ class GoalRerun:
     first_divergence: dict | None = None
     """the first tick that differs: tick, goal_time_s, what differs and by how much"""
     recorded_outcome: str = ""
+    rerun: bool = True
+    """False: the goal could not be re-run (its notes say why)"""
     notes: list[str] = field(default_factory=list)
 
     def differs(self, tick: int, goal_time_s: float, what: str, **detail) -> None:
@@ -103,8 +105,13 @@ class RerunReport:
         return next((g.first_divergence for g in self.goals if g.first_divergence), None)
 
     @property
+    def not_rerun(self) -> int:
+        return sum(not g.rerun for g in self.goals)
+
+    @property
     def identical(self) -> bool:
-        return self.first_divergence is None
+        """Every goal was re-run and nothing differs."""
+        return self.first_divergence is None and not self.not_rerun
 
     def lines(self) -> list[str]:
         """The report for a terminal: one line per goal, then the verdict."""
@@ -126,13 +133,16 @@ class RerunReport:
             out.append("skipped invalid records: " + ", ".join(f"{t} {n}" for t, n in sorted(self.skipped.items())))
         speed = f", {self.goal_time_s / self.wall_s:.0f}x the recorded goal time" if self.wall_s > 0 and self.goal_time_s else ""
         verdict = "identical to the recording" if self.identical else "differs from the recording"
+        if self.not_rerun:
+            verdict = f"{self.not_rerun} of {len(self.goals)} goals could not be re-run; the rest " + (
+                "differ" if self.first_divergence else "are identical")
         out.append(f"{self.ticks} ticks re-run in {self.wall_s:.2f} s{speed}: {verdict}")
         return out
 
     def as_json(self) -> dict:
         return {"ticks": self.ticks, "commands": sum(g.commands for g in self.goals),
                 "max_command_diff": self.max_command_diff, "max_jacobian_diff": self.max_jacobian_diff,
-                "identical": self.identical, "first_divergence": self.first_divergence,
+                "identical": self.identical, "first_divergence": self.first_divergence, "goals_not_rerun": self.not_rerun,
                 "goal_time_s": round(self.goal_time_s, 6), "wall_s": round(self.wall_s, 4),
                 "goals": [asdict(g) for g in self.goals], "skipped": self.skipped, "notes": self.notes}
 
@@ -279,6 +289,7 @@ def _start_goal(run: _Rerun, response: GoalResponse, shape: GoalShape | None, ta
     goals.append(goal)
     if shape is None or task is None:
         goal.notes.append("its GoalShape (or the task) was not recorded: not re-run")
+        goal.rerun = False
         return None
     cfg = run.controller_config(task)
     spec = task_spec(cfg.task)
@@ -292,6 +303,7 @@ def _start_goal(run: _Rerun, response: GoalResponse, shape: GoalShape | None, ta
     except GoalRejected as e:
         goal.notes.append(f"today's validation rejects it: {e}")
         goal.differs(0, 0.0, "goal rejected", reason=str(e))
+        goal.rerun = False
         return None
     stepper = GoalStepper(spec, cfg, valid, m=limits.m, length_m=limits.length_m)
     return goal, stepper, cfg.goal_score(valid.tolerance_m, valid.time_budget_s), cfg
