@@ -104,11 +104,15 @@ def test_train_from_mcap_makes_a_model_of_the_recorded_motion(sim_recording, tmp
               "--epochs", "2", "--quiet")
     assert out.returncode == 0 and model.exists(), out.stdout + out.stderr
     assert "training samples" in out.stdout and str(sim_recording) in out.stdout
-    scored = dlo("model", "eval", "--task", "2d", "--model", str(model), "--mcap", str(sim_recording))
-    assert scored.returncode == 0 and json.loads(scored.stdout)["samples"] > 50, scored.stdout + scored.stderr
-    # and a re-run with it differs from the recording in its Jacobians
-    rerun = dlo("replay", "rerun", str(sim_recording), "--model", str(model), "--json")
-    assert rerun.returncode == 1 and json.loads(rerun.stdout)["max_jacobian_diff"] > 0, rerun.stdout + rerun.stderr
+    # in process from here (no interpreter start-up): the new model on the recording, and a re-run with it
+    from services.estimator.model import load_checkpoint
+    from services.estimator.recorded import recorded_samples
+    from services.estimator.training import evaluate
+    from services.replay.rerun import rerun
+
+    assert evaluate(load_checkpoint(model), recorded_samples([sim_recording], "2d"))["samples"] > 50
+    report = rerun([sim_recording], model_path=model)
+    assert report.max_jacobian_diff > 0 and not report.identical and report.goals[0].ticks > 50
 
 
 def test_replay_play_under_another_rig_delivers_every_message_of_the_topics_in_order(sim_recording, router):
