@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
+from tqdm import tqdm
 
 from schemas import keys
 from schemas.keys import Key
@@ -247,8 +248,9 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
         elif isinstance(msg, JacobianReply):
             replies.add(msg.tick, r.log_time_ns, msg)
     if not any(isinstance(r.message, ControllerStatus) and r.message.inputs is not None for r in records):
-        raise NotRerunnable("no controller tick in this recording says what it computed from (ControllerStatus.inputs): "
-                            "it was recorded before dlo recorded tick inputs, or no goal ran; record it again")
+        raise NotRerunnable(f"no controller tick on rig {rig} in this recording says what it computed from "
+                            "(ControllerStatus.inputs): it was recorded before dlo recorded tick inputs, no goal ran, "
+                            "or its rig is another (--rig)")
     run = _Rerun(controller_over or {}, model_path, online_over or {})
     shapes: dict[str, GoalShape] = {}
     goals: list[GoalRerun] = []
@@ -256,7 +258,7 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
     task = next((r.message.task for r in records if isinstance(r.message, (EndEffectorState, VelocityCommand))), None)
     goal_time_s = 0.0
     last_goal_time_s = 0.0
-    for r in records:
+    for r in tqdm(records, desc="rerun", unit="msg", disable=None, leave=False):  # a bar on terminals only
         msg = r.message
         if isinstance(msg, ServiceHealth):
             if msg.state == "running" and msg.settings is not None:
