@@ -149,16 +149,17 @@ class RerunReport:
 
 
 class _Index:
-    """Messages looked up by a number, the one logged nearest in time winning (numbers restart with a service)."""
+    """Messages looked up by a number or an id, the one logged nearest in time winning (numbers restart with a
+    service, ids repeat)."""
 
     def __init__(self):
-        self._by: dict[int, list[tuple[int, object]]] = defaultdict(list)
+        self._by: dict[int | str, list[tuple[int, object]]] = defaultdict(list)
 
-    def add(self, number: int | None, log_time_ns: int, message) -> None:
+    def add(self, number: int | str | None, log_time_ns: int, message) -> None:
         if number is not None:
             self._by[number].append((log_time_ns, message))
 
-    def near(self, number: int | None, log_time_ns: int):
+    def near(self, number: int | str | None, log_time_ns: int):
         found = self._by.get(number) if number is not None else None
         if not found:
             return None
@@ -235,7 +236,7 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
     wall0 = time.perf_counter()
     skipped: Counter[str] = Counter()
     records = list(typed_records(paths, rig, RERUN_KEYS, skipped))
-    states, commands, replies = _Index(), _Index(), _Index()
+    states, commands, replies, shapes = _Index(), _Index(), _Index(), _Index()
     features = {keys.FEATURES_TWIN.suffix: _Index(), keys.FEATURES_VISION.suffix: _Index()}
     for r in records:
         msg = r.message
@@ -247,12 +248,13 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
             commands.add(msg.seq, r.log_time_ns, msg)
         elif isinstance(msg, JacobianReply):
             replies.add(msg.tick, r.log_time_ns, msg)
+        elif isinstance(msg, GoalShape):  # looked up by id: the recorder may log the answer before the goal
+            shapes.add(msg.goal_id, r.log_time_ns, msg)
     if not any(isinstance(r.message, ControllerStatus) and r.message.inputs is not None for r in records):
         raise NotRerunnable(f"no controller tick on rig {rig} in this recording says what it computed from "
                             "(ControllerStatus.inputs): it was recorded before dlo recorded tick inputs, no goal ran, "
                             "or its rig is another (--rig)")
     run = _Rerun(controller_over or {}, model_path, online_over or {})
-    shapes: dict[str, GoalShape] = {}
     goals: list[GoalRerun] = []
     current: tuple[GoalRerun, GoalStepper, GoalScore, ControllerConfig] | None = None
     task = next((r.message.task for r in records if isinstance(r.message, (EndEffectorState, VelocityCommand))), None)
@@ -267,12 +269,10 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
                     task = msg.settings.get("task", task)
                 else:
                     run.estimator_settings = msg.settings
-        elif isinstance(msg, GoalShape):
-            shapes[msg.goal_id] = msg
         elif isinstance(msg, GoalResponse) and msg.accepted:
             goal_time_s += last_goal_time_s
             last_goal_time_s = 0.0
-            current = _start_goal(run, msg, shapes.get(msg.goal_id), task, goals)
+            current = _start_goal(run, msg, shapes.near(msg.goal_id, r.log_time_ns), task, goals)
         elif isinstance(msg, GoalOutcome):
             if current is not None and current[0].goal_id == msg.goal_id:
                 current[0].recorded_outcome = msg.result or ("succeeded" if msg.success else "failed")
