@@ -136,20 +136,27 @@ def write_recordings(out: Path, total_bytes: int, files: int = 10) -> tuple[list
     return paths, goals
 
 
+PEAK_RSS = """
+import sys
+from services.cli import main
+try:
+    main(sys.argv[2:], prog_name="dlo")
+finally:  # VmHWM: this process's peak since its exec (ru_maxrss would count the forking parent's pages)
+    hwm = next(line for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+    open(sys.argv[1], "w").write(hwm.split()[1])
+"""
+
+
 def report_run(paths: list[Path]) -> tuple[float, float, list[dict]]:
     """(wall s, peak RSS MB, rows) of `dlo record report --json` over `paths`, as a process of its own."""
-    t0 = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "record", "report", *map(str, paths), "--json"],
-                                cwd=ROOT, stdout=out, stderr=err, text=True)
-        _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak, not the largest child's so far
+    with tempfile.NamedTemporaryFile("r") as peak:
+        t0 = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", PEAK_RSS, peak.name, "record", "report", *map(str, paths), "--json"],
+                             cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        if proc.returncode != 0:
-            raise SystemExit(f"dlo record report failed: {err.read()[-2000:]}")
-        return wall, usage.ru_maxrss / 1024, json.loads(out.read())  # ru_maxrss: KB on Linux
+        if out.returncode != 0:
+            raise SystemExit(f"dlo record report failed: {out.stderr[-2000:]}")
+        return wall, int(peak.read()) / 1024, json.loads(out.stdout)  # VmHWM is in kB
 
 
 def bench_report(tmp: Path, gb: float) -> bool:
