@@ -20,7 +20,7 @@ from schemas import keys
 from schemas import messages as m
 from services.bus import BusConfig
 from services.recorder.mcap_file import McapFile
-from services.recorder.reader import iter_file, read_messages, recording_files
+from services.recorder.reader import read_messages, unique_messages
 from services.recorder.records import classify
 
 T0_NS = 1_700_000_000 * 10**9
@@ -119,10 +119,9 @@ def test_replay_play_under_another_rig_delivers_every_message_of_the_topics_in_o
     recorded = [(r.topic, r.log_time_ns) for r in read_messages(sim_recording)
                 if r.topic.startswith("dlo/sim/robot/")]
     payloads: dict[str, list[bytes]] = {}
-    for rec_file in recording_files(sim_recording):
-        for _, channel, msg in iter_file(rec_file):
-            if channel.topic.startswith("dlo/sim/robot/"):
-                payloads.setdefault(channel.topic, []).append(bytes(msg.data))
+    for channel, msg in unique_messages(sim_recording):
+        if channel.topic.startswith("dlo/sim/robot/"):
+            payloads.setdefault(channel.topic, []).append(bytes(msg.data))
     assert len(recorded) > 100 and {"dlo/sim/robot/state", "dlo/sim/robot/command"} <= set(payloads)
     span_s = (recorded[-1][1] - recorded[0][1]) / 1e9
     rate = max(span_s / 1.0, 1.0)  # about a second of playing

@@ -117,14 +117,14 @@ def convert_command(paths, out, rig, features):
     import foxglove as fg
 
     from services.foxglove.channels import FoxgloveFeed, rig_of
-    from services.recorder.reader import iter_file, recording_files
+    from services.recorder.reader import Repeats, unique_messages
 
     context = fg.Context()
     feed = FoxgloveFeed(context, features)
+    repeats = Repeats()  # the paths are one recording: a message written twice goes in once
     with fg.open_mcap(out, allow_overwrite=True, context=context):
         for path in paths:
-            for file in recording_files(path):
-                for _, channel, message in iter_file(file):
-                    if rig_of(channel.topic) == rig:  # invalid/ and gap/ records are left out
-                        feed.log(channel.topic, message.data, message.log_time)
+            for channel, message in unique_messages(path, repeats=repeats):
+                if rig_of(channel.topic) == rig:  # invalid/ and gap/ records are left out
+                    feed.log(channel.topic, message.data, message.log_time)
     click.echo(f"{feed.logged} messages and their 3D scene -> {out} (layout: {LAYOUT})")

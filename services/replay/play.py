@@ -21,7 +21,7 @@ from typing import Iterable, Iterator
 
 import zenoh
 
-from services.recorder.reader import iter_file, recording_files
+from services.recorder.reader import Repeats, unique_messages
 from services.recorder.records import INVALID_PREFIX
 
 
@@ -50,18 +50,19 @@ def on_rig(key: str, rig: str | None) -> str:
 
 
 def recorded_puts(paths: Iterable[str | Path]) -> Iterator[tuple[str, int, bytes]]:
-    """(key, log time in ns, payload) of every recorded message, in the order written; invalid payloads as received."""
+    """(key, log time in ns, payload) of every recorded message, in the order written, each once (the paths are
+    one recording); invalid payloads as received."""
+    repeats = Repeats()
     for path in paths:
-        for file in recording_files(path):
-            for _, channel, message in iter_file(file):
-                topic, data = channel.topic, message.data
-                if topic.startswith(INVALID_PREFIX):
-                    try:
-                        record = json.loads(data)
-                        topic, data = record["key"], base64.b64decode(record["payload_b64"])
-                    except (ValueError, KeyError):
-                        continue
-                yield topic, message.log_time, data
+        for channel, message in unique_messages(path, repeats=repeats):
+            topic, data = channel.topic, message.data
+            if topic.startswith(INVALID_PREFIX):
+                try:
+                    record = json.loads(data)
+                    topic, data = record["key"], base64.b64decode(record["payload_b64"])
+                except (ValueError, KeyError):
+                    continue
+            yield topic, message.log_time, data
 
 
 def play(session: zenoh.Session, paths: list[str | Path], plan: PlayPlan, stop: threading.Event,

@@ -17,7 +17,7 @@ from pydantic import ValidationError
 
 from schemas.base import Message
 from schemas.keys import Key
-from services.recorder.reader import iter_file, recording_files
+from services.recorder.reader import Repeats, unique_messages
 
 
 @dataclass(frozen=True)
@@ -29,18 +29,19 @@ class Typed:
 
 def typed_records(paths: Iterable[str | Path], rig: str, keys: Iterable[Key],
                   skipped: Counter[str] | None = None) -> Iterator[Typed]:
-    """Every record of `keys` on `rig` in `paths` (files or directories, in the order given), decoded."""
+    """Every record of `keys` on `rig` in `paths` (files or directories, in the order given, one recording),
+    decoded, each once."""
     by_topic = {k.on(rig): k for k in keys}
+    repeats = Repeats()  # the paths are one recording: a message written twice is read once
     for path in paths:
-        for file in recording_files(path):
-            for _, channel, record in iter_file(file):
-                key = by_topic.get(channel.topic)
-                if key is None:
-                    continue
-                try:
-                    message = key.message.model_validate_json(record.data)
-                except ValidationError:
-                    if skipped is not None:
-                        skipped[channel.topic] += 1
-                    continue
-                yield Typed(key, record.log_time, message)
+        for channel, record in unique_messages(path, repeats=repeats):
+            key = by_topic.get(channel.topic)
+            if key is None:
+                continue
+            try:
+                message = key.message.model_validate_json(record.data)
+            except ValidationError:
+                if skipped is not None:
+                    skipped[channel.topic] += 1
+                continue
+            yield Typed(key, record.log_time, message)
