@@ -103,13 +103,14 @@ class Repeats:
 
 
 def unique_messages(path: str | Path, problems: dict[Path, str] | None = None,
-                    repeats: Repeats | None = None) -> Iterator[tuple[Channel, Message]]:
-    """(channel, message) of every message of a recording, in the order written, each once; `repeats`
-    carries what was read across calls (a recording read file by file)."""
+                    repeats: Repeats | None = None, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
+    """(channel, message) of every message of a recording (of `topics` only, if given: the others are not
+    even checked for repeats), in the order written, each once; `repeats` carries what was read across calls
+    (a recording read file by file)."""
     repeats = repeats or Repeats()
     for file in recording_files(path):
         for _, channel, message in iter_file(file, problems):
-            if not repeats.seen_before(channel, message):
+            if (topics is None or channel.topic in topics) and not repeats.seen_before(channel, message):
                 yield channel, message
 
 
@@ -117,9 +118,8 @@ def read_messages(path: str | Path, topics: set[str] | None = None, problems: di
                   repeats: Repeats | None = None) -> Iterator[Recorded]:
     """Every message of a recording (file or directory), decoded from JSON, in the order written, each once;
     see iter_file for `problems`, unique_messages for `repeats`."""
-    for channel, message in unique_messages(path, problems, repeats):
-        if topics is None or channel.topic in topics:
-            yield Recorded(channel.topic, message.log_time, json.loads(message.data))
+    for channel, message in unique_messages(path, problems, repeats, topics):
+        yield Recorded(channel.topic, message.log_time, json.loads(message.data))
 
 
 def message_counts(path: str | Path) -> Counter[str]:

@@ -106,7 +106,7 @@ def rerun_command(paths, model_path, config_path, rig, as_json):
 
     --json prints one line: ticks, commands, max_command_diff (m/s or rad/s), max_jacobian_diff,
     identical, first_divergence (goal_id, tick, goal_time_s, what, by how much), goals_not_rerun,
-    goal_time_s, wall_s, goals (the same per goal) and notes. Exit status: 0 identical (every goal re-run,
+    goal_time_s, wall_s, cpu_s, goals (the same per goal) and notes. Exit status: 0 identical (every goal re-run,
     nothing differs), 1 they differ or a goal could not be re-run (its GoalShape was not recorded),
     2 not re-runnable at all (recorded before tick inputs were, or no goal ran).
 

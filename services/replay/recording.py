@@ -34,10 +34,8 @@ def typed_records(paths: Iterable[str | Path], rig: str, keys: Iterable[Key],
     by_topic = {k.on(rig): k for k in keys}
     repeats = Repeats()  # the paths are one recording: a message written twice is read once
     for path in paths:
-        for channel, record in unique_messages(path, repeats=repeats):
-            key = by_topic.get(channel.topic)
-            if key is None:
-                continue
+        for channel, record in unique_messages(path, repeats=repeats, topics=set(by_topic)):
+            key = by_topic[channel.topic]
             try:
                 message = key.message.model_validate_json(record.data)
             except ValidationError:

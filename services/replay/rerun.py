@@ -88,6 +88,8 @@ class RerunReport:
     """the recorded goals' time, summed (sim time in sim clock), s"""
     wall_s: float
     """how long the re-run took, s"""
+    cpu_s: float = 0.0
+    """the CPU time it took (one thread), s: on a busy machine a fairer measure of its speed than wall_s"""
 
     @property
     def ticks(self) -> int:
@@ -144,7 +146,7 @@ class RerunReport:
         return {"ticks": self.ticks, "commands": sum(g.commands for g in self.goals),
                 "max_command_diff": self.max_command_diff, "max_jacobian_diff": self.max_jacobian_diff,
                 "identical": self.identical, "first_divergence": self.first_divergence, "goals_not_rerun": self.not_rerun,
-                "goal_time_s": round(self.goal_time_s, 6), "wall_s": round(self.wall_s, 4),
+                "goal_time_s": round(self.goal_time_s, 6), "wall_s": round(self.wall_s, 4), "cpu_s": round(self.cpu_s, 4),
                 "goals": [asdict(g) for g in self.goals], "skipped": self.skipped, "notes": self.notes}
 
 
@@ -179,6 +181,7 @@ class _Estimator:
 
     settings: dict
     server: object
+    source: dict | None  # the recorded settings it was built from (the same object until a new health message)
 
 
 class _Rerun:
@@ -206,10 +209,14 @@ class _Rerun:
         from services.estimator.service import JacobianServer
         from services.tuned import online_settings
 
+        if self._estimator is not None and self._estimator.source is self.estimator_settings:
+            return self._estimator.server
         recorded = dict(self.estimator_settings or {})
         if not recorded:
             recorded = {"task": task, "online": online_settings(task), "reset_on_new_goal": True}
-            self.notes.append("no estimator settings recorded: the task's reported online settings and its shipped model")
+            note = "no estimator settings recorded: the task's reported online settings and its shipped model"
+            if note not in self.notes:
+                self.notes.append(note)
         settings = {**recorded, "online": merged(recorded.get("online", {}), self.online_over),
                     "model_path": str(self.model_path) if self.model_path else recorded.get("model_path")}
         if self._estimator is None or self._estimator.settings != settings:
@@ -221,7 +228,9 @@ class _Rerun:
             version = recorded.get("model_version")
             if version and not self.model_path and est.version != version:
                 self.notes.append(f"the recording used model {version}; re-running with {est.version}")
-            self._estimator = _Estimator(settings, JacobianServer(est, bool(settings.get("reset_on_new_goal", True))))
+            self._estimator = _Estimator(settings, JacobianServer(est, bool(settings.get("reset_on_new_goal", True))),
+                                         self.estimator_settings)
+        self._estimator.source = self.estimator_settings  # the same settings again (a restart): the same server
         return self._estimator.server
 
 
@@ -233,7 +242,7 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
     import torch
 
     torch.set_num_threads(1)  # as the estimator service: the same BLAS path, the same bits
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     skipped: Counter[str] = Counter()
     records = list(typed_records(paths, rig, RERUN_KEYS, skipped))
     states, commands, replies, shapes = _Index(), _Index(), _Index(), _Index()
@@ -282,7 +291,8 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
                 last_goal_time_s = max(last_goal_time_s, msg.inputs.goal_time_s)
             _tick(run, current, msg, r.log_time_ns, states, features, commands, replies)
     goal_time_s += last_goal_time_s
-    return RerunReport(goals, dict(skipped), run.notes, goal_time_s, time.perf_counter() - wall0)
+    return RerunReport(goals, dict(skipped), run.notes, goal_time_s, time.perf_counter() - wall0,
+                       time.process_time() - cpu0)
 
 
 def _start_goal(run: _Rerun, response: GoalResponse, shape: GoalShape | None, task: str | None,
