@@ -20,6 +20,8 @@ COMMANDS: dict[str, str] = {
     "collect": "services.robot_io.cli:collect",
     "robot": "services.robot_io.ur5.cli:robot",
     "train": "services.estimator.cli:train",
+    "train-fkm": "services.estimator.cli:train_fkm",
+    "train-sac": "services.experiment.cli:train_sac_command",
     "model": "services.estimator.cli:model",
     "models": "services.estimator.cli:models",
     "estimator": "services.estimator.cli:estimator",

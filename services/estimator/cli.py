@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import shlex
 import subprocess
 import sys
 from pathlib import Path
 
 import click
+import numpy as np
 
 from schemas.tasks import TASKS
 from services.options import bus_options
@@ -107,6 +109,55 @@ def train(data_path, mcap, task, rig, out, val_data, val_fraction, q, epochs, ba
         click.echo(f"validation relative error {report['val']['relative_error']:.1%} ({report['val']['samples']} samples)")
     click.echo(f"trained in {report['train_s']:.1f} s wall, {report['train_cpu_s']:.1f} s CPU (k-means "
                f"{report['kmeans_s']:.1f} s) -> {out} ({model.version})")
+
+
+@click.command("train-fkm")
+@click.option("--data", "data_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
+              help="Training set written by `dlo collect` (the training objects).")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Checkpoint to write (.pt).")
+@click.option("--val-data", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Data to report the 10-step rollout error on (e.g. the held-out object's); never trained on.")
+@click.option("--hidden", type=int, default=64, show_default=True,
+              help="Width of the biLSTM (both directions together); small keeps the MPC's rollouts fast.")
+@click.option("--steps", type=int, default=6000, show_default=True, help="Adam steps.")
+@click.option("--batch-size", type=int, default=256, show_default=True)
+@click.option("--lr", type=float, default=1e-3, show_default=True, help="Adam learning rate.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Same seed and data: same model.")
+@click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads.")
+def train_fkm(data_path, out, val_data, hidden, steps, batch_size, lr, seed, threads):
+    """Train the biLSTM forward kinematics model of FKM+MPC (after Yan et al. 2020; the paper's baseline):
+    ẋ̂ = f(x, end poses, ṙ) along the chain of nodes end 0, features, end 1.
+
+    Prints the training time and, with --val-data, the mean error of 10-step shape rollouts (the paper's
+    Fig. 4 measure). The checkpoint loads with torch.load(weights_only=True).
+
+    \b
+    Examples:
+      dlo collect --task 2d --dlo train --samples-per-dlo 6000 --seed 7 --out data/fkm-train-2d.npz
+      dlo train-fkm --data data/fkm-train-2d.npz --val-data data/test-2d.npz --out models/bilstm-2d.pt
+    """
+    import time
+
+    from services.estimator.forward_models import ForwardConfig, ForwardModel, save_forward
+    from services.estimator.offline_eval import rollout_error, rollout_starts
+    from services.estimator.samples import load_samples
+
+    samples = load_samples(data_path)
+    cfg = ForwardConfig(kind="bilstm", hidden=hidden, steps=steps, batch_size=batch_size, lr=lr, seed=seed, threads=threads)
+    click.echo(f"{data_path.name}: task {samples.task}, {len(samples)} training samples")
+    t0 = time.perf_counter()
+    model = ForwardModel(cfg).fit(samples)
+    model.meta["train_s"] = round(time.perf_counter() - t0, 1)
+    model.meta["command"] = shlex.join(["dlo", "train-fkm", *sys.argv[2:]])
+    if val_data:
+        val = load_samples(val_data)
+        err = rollout_error(model, val, rollout_starts(val))
+        model.meta["val"] = {"file": val.source["file"], "sha256": val.source["sha256"],
+                             "rollout_10_mean_m": float(err.mean()), "rollout_10_median_m": float(np.median(err))}
+        click.echo(f"10-step rollout error on {val_data.name}: mean {100 * err.mean():.2f} cm, median "
+                   f"{100 * np.median(err):.2f} cm ({len(err)} starts)")
+    save_forward(model, out)
+    click.echo(f"trained in {model.meta['train_s']:.1f} s wall -> {out}")
 
 
 @click.group()

@@ -7,19 +7,30 @@
   the chain; each feature node reads out its velocity.
 
 Both normalise inputs and outputs with training-set statistics and train with Adam on the MSE of the
-normalised ẋ for a fixed number of gradient steps.
+normalised ẋ for a fixed number of gradient steps. The biLSTM is also the learned forward kinematics
+model (FKM) of `dlo eval --method fkm-mpc`: `save_forward` / `load_forward` keep it in a weights-only
+checkpoint, `shipped_fkm_path(task)` is the one in the package (`dlo train-fkm` makes one).
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
 
 from services.estimator import core
+from services.estimator.model import MODELS_DIR
 from services.estimator.samples import Samples
+
+FORMAT = "dlo.forward/v1"
+
+
+def shipped_fkm_path(task: str) -> Path:
+    """The forward model that ships in the package for `task`: services/estimator/models/bilstm-<task>.pt."""
+    return MODELS_DIR / f"bilstm-{task}.pt"
 
 
 class ForwardConfig(BaseModel):
@@ -51,6 +62,7 @@ class ForwardModel:
     def __init__(self, cfg: ForwardConfig):
         self.cfg = cfg
         self.net = None
+        self.meta: dict = {}
 
     def _inputs(self, x, ends_pos, ends_quat, r_dot) -> np.ndarray:
         make = _node_inputs if self.cfg.kind == "bilstm" else _flat_inputs
@@ -109,6 +121,8 @@ class ForwardModel:
                 if step >= self.cfg.steps:
                     break
         self.net.eval()
+        self.meta = {"train_samples": len(samples), "data": {k: samples.source.get(k) for k in ("file", "sha256", "samples")},
+                     "task": samples.task}
         return self
 
     def predict_x_dot(self, x, ends_pos, ends_quat, r_dot) -> np.ndarray:
@@ -118,3 +132,40 @@ class ForwardModel:
         with torch.no_grad():
             out = self.net(torch.as_tensor(inputs, dtype=torch.float32)).double().numpy()
         return (out * self.out_std + self.out_mean).reshape(len(inputs), *self.shape)
+
+
+def save_forward(model: ForwardModel, path: Path) -> Path:
+    """A weights-only checkpoint (`torch.load(path, weights_only=True)`): the configuration, the normalisers,
+    the network's state and plain metadata (task, training data, sample count)."""
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    f32 = lambda a: torch.from_numpy(np.asarray(a, np.float32))  # noqa: E731
+    payload = {"format": FORMAT, "config": model.cfg.model_dump(), "shape": list(model.shape), "meta": model.meta,
+               "in_mean": f32(model.in_mean), "in_std": f32(model.in_std), "out_mean": f32(model.out_mean),
+               "out_std": f32(model.out_std), "state": {k: v.detach().clone() for k, v in model.net.state_dict().items()}}
+    tmp = path.with_suffix(path.suffix + ".part")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_forward(path: Path) -> ForwardModel:
+    """Read a checkpoint written by `save_forward` (ValueError when it is not one)."""
+    import torch
+
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a {FORMAT} checkpoint")
+    model = ForwardModel(ForwardConfig(**payload["config"]))
+    model.shape = tuple(payload["shape"])
+    model.meta = dict(payload["meta"])
+    for k in ("in_mean", "in_std", "out_mean", "out_std"):
+        setattr(model, k, payload[k].double().numpy())
+    state = payload["state"]
+    in_dim = state["embed.0.weight" if model.cfg.kind == "bilstm" else "0.weight"].shape[1]
+    model.net = model._build(in_dim, *model.shape)
+    model.net.load_state_dict(state)
+    model.net.eval()
+    return model

@@ -62,6 +62,12 @@ PARAMETERS = [
     ("--wls-ridge", "wls.ridge", float, "wls: pull toward the previous estimate, × probe amplitude² [0.1]"),
     ("--wls-probe-steps", "wls.probe_steps", int, "wls: steps of +a then −a per DoF in the initial probe [2]"),
     ("--replay-gain", "replay.gain_1_s", float, "replay: gain on the end pose error, 1/s [1]"),
+    ("--mpc-samples", "mpc.samples", int, "fkm-mpc: sampled velocity sequences per tick (K) [48]"),
+    ("--mpc-horizon-steps", "mpc.horizon_steps", int, "fkm-mpc: steps of 0.1 s in the plan (H) [4]"),
+    ("--mpc-noise-share", "mpc.noise_share", float, "fkm-mpc: σ of the perturbations, × each DoF's bound [0.4]"),
+    ("--mpc-temperature", "mpc.temperature", float, "fkm-mpc: λ as a share of the spread of the rollout costs [0.2]"),
+    ("--mpc-control-cost", "mpc.control_cost", float, "fkm-mpc: weight of Σ‖u/bounds‖² × tolerance² in the cost [0.05]"),
+    ("--mpc-seed", "mpc.seed", int, "fkm-mpc: seed of the perturbations (case i uses (seed, i)) [0]"),
     ("--tolerance-m", "tolerance_m", float, "success: final task error under this, m [0.05]"),
     ("--budget-s", "time_budget_s", float, "control time per case, s of sim time [30]"),
     ("--feature-noise-m", "realism.feature_noise_m", float,
@@ -82,7 +88,9 @@ def parameter_options(func):
 @click.option("--task", type=click.Choice(list(TASKS)), required=True)
 @click.option("--method", type=click.Choice(list(METHODS)), required=True,
               help="ours: offline RBFN + online update (eq. 13-14); ours-offline: without the update; wls: online "
-                   "weighted least squares after Lagneau et al. 2020; replay: drive the ends to the goal's end poses.")
+                   "weighted least squares after Lagneau et al. 2020; fkm-mpc: MPPI on the learned biLSTM forward "
+                   "model; sac: the SAC policy trained on the environment (`dlo train-sac`); replay: drive the ends "
+                   "to the goal's end poses.")
 @click.option("--goals", "goals_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
               help="Goals file from `dlo goals make` (it names the object).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
@@ -98,7 +106,8 @@ def parameter_options(func):
               help="Run through the real services on sim clock (router, robot-io, estimator, controller), one case "
                    "after the other; ours and ours-offline only.")
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="RBFN checkpoint (default: the shipped model of the task).")
+              help="The method's learned model: RBFN checkpoint (ours, ours-offline), biLSTM forward model "
+                   "(fkm-mpc, `dlo train-fkm`), SAC policy (sac, `dlo train-sac`). Default: the shipped one of the task.")
 @click.option("--start-phase/--no-start-phase", default=None,
               help="Bend toward the goal's branch before eq. 13 [on for planar tasks].")
 @click.option("--crossing/--no-crossing", default=None,
@@ -129,6 +138,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
       dlo eval --task 2d --method wls --goals results/goals-2d.json --out /tmp/wls --cases 10 --wls-window 30
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/seq --sequence
+      dlo eval --task 3d --method fkm-mpc --goals results/goals-3d.json --out /tmp/mpc --cases 5 --mpc-samples 64
       dlo report results/control-*      # one table of every run
     """
     from tqdm import tqdm
@@ -241,3 +251,35 @@ def report_command(run_dirs, per_run):
             raise click.BadParameter(f"{other} and {d} are both {s['task']} {s['method']}: one row each needs "
                                      f"--runs", param_hint="RUN_DIRS")
     click.echo(markdown_table(list(summaries.values())), nl=False)
+
+
+@click.command("train-sac")
+@click.option("--task", type=click.Choice(list(TASKS)), required=True)
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Policy file to write (.pt).")
+@click.option("--steps", type=click.IntRange(1), default=100_000, show_default=True,
+              help="Environment steps (samples) to train on; the paper used 1M.")
+@click.option("--envs", type=click.IntRange(1, 64), default=2, show_default=True,
+              help="Environments, each in a spawned process.")
+@click.option("--dlo", "dlo_name", default="train", show_default=True,
+              help="Objects the episodes draw from (never the held-out one for reported results).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--learning-starts", type=click.IntRange(0), default=2000, show_default=True,
+              help="Random-action steps before the first update.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def train_sac_command(task, out, steps, envs, dlo_name, seed, learning_starts, quiet):
+    """Train the SAC baseline (stable-baselines3) on the twin's Gymnasium environment
+    (`dlo/ShapeControl2D-v0` ...: services/envs): random goals of the training objects, reward −‖Δx‖ / 5 cm,
+    30 s episodes. Writes the actor (a few hundred kB) with its training record (steps, wall time).
+
+    \b
+    Examples:
+      dlo train-sac --task 2d --steps 50000 --out services/experiment/models/sac-2d.pt
+      dlo eval --task 2d --method sac --goals results/goals-2d.json --out /tmp/sac --cases 10
+    """
+    from services.experiment.sac import SACTrainConfig, train_sac
+
+    cfg = SACTrainConfig(task=task, steps=steps, envs=envs, dlo=dlo_name, seed=seed, learning_starts=learning_starts)
+    record = train_sac(cfg, out, progress=not quiet, command=shlex.join(["dlo", "train-sac", *sys.argv[2:]]))
+    ret = record["last_episodes_mean_return"]
+    click.echo(f"{out}: {record['steps']} steps in {record['wall_s']:.0f} s wall, {record['episodes']} episodes, "
+               f"mean return of the last episodes {'-' if ret is None else format(ret, '.1f')}")

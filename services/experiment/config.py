@@ -9,15 +9,19 @@ from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
+from services.controller.mppi import MPPIConfig
 from services.estimator.adaptive import OnlineConfig
 from services.robot_io.pose_servo import PoseServo
 from services.experiment.realism import Realism
 from services.experiment.wls import WLSConfig
 from services.tuned import controller_settings, merged, online_settings
 
-Method = Literal["ours", "ours-offline", "wls", "replay"]
-METHODS: tuple[str, ...] = ("ours", "ours-offline", "wls", "replay")
-METHOD_LABELS = {"ours": "Ours", "ours-offline": "Ours (w/o online)", "wls": "WLS", "replay": "Replay (end poses)"}
+Method = Literal["ours", "ours-offline", "wls", "fkm-mpc", "sac", "replay"]
+METHODS: tuple[str, ...] = ("ours", "ours-offline", "wls", "fkm-mpc", "sac", "replay")
+METHOD_LABELS = {"ours": "Ours", "ours-offline": "Ours (w/o online)", "wls": "WLS", "fkm-mpc": "FKM+MPC", "sac": "SAC",
+                 "replay": "Replay (end poses)"}
+END_TO_END = ("fkm-mpc", "sac")
+"""Methods whose command comes straight from their own controller (services/experiment/baselines.py)."""
 
 
 class EvalConfig(BaseModel):
@@ -25,11 +29,13 @@ class EvalConfig(BaseModel):
 
     task: TaskName
     method: Method
-    model_path: Path | None = Field(None, description="RBFN checkpoint (ours, ours-offline); None: the shipped model")
+    model_path: Path | None = Field(None, description="the method's learned model: RBFN checkpoint (ours, ours-offline), "
+                                                      "biLSTM forward model (fkm-mpc), SAC policy (sac); None: the shipped one")
     controller: ControllerConfig = Field(description="control law, start phase, period (the controller service's config)")
     online: OnlineConfig = Field(description="online update law (the estimator's config); disabled for ours-offline")
     wls: WLSConfig = Field(default_factory=WLSConfig)
     replay: PoseServo = Field(default_factory=PoseServo, description="replay: the end pose servo toward the goal's recorded end poses")
+    mpc: MPPIConfig = Field(default_factory=MPPIConfig, description="fkm-mpc: the sampling MPC on the forward model")
     tolerance_m: float = Field(0.05, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
     time_budget_s: float = Field(30.0, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
     realism: Realism = Field(default_factory=Realism, description="feature noise and actuation delay (none by default)")

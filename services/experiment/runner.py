@@ -21,7 +21,7 @@ from schemas.tasks import task_spec
 from services.controller.scoring import GoalScore, score_trajectory, target_error, task_error_norm
 from services.controller.step import GoalStepper, Sample
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
-from services.experiment.config import EvalConfig
+from services.experiment.config import END_TO_END, EvalConfig
 from services.experiment.realism import DelayLine, seen_features
 from services.robot_io.pose_servo import pose_velocity
 from services.experiment.wls import WLSJacobian
@@ -60,8 +60,49 @@ def jacobian_source(cfg: EvalConfig, m: int):
     return _CACHE[key]
 
 
+def learned_model(cfg: EvalConfig, m: int = 8):
+    """fkm-mpc: the biLSTM forward model; sac: the SAC policy (per process, loaded once)."""
+    key = ("learned", cfg.method, str(cfg.model_path), m)
+    if key not in _CACHE:
+        from services.estimator.samples import file_sha256
+
+        if cfg.method == "fkm-mpc":
+            from services.estimator.forward_models import load_forward, shipped_fkm_path
+
+            path = cfg.model_path or shipped_fkm_path(cfg.task)
+            model = load_forward(path)
+            task = model.meta["task"]
+        else:
+            from services.experiment.sac import load_policy, shipped_policy_path
+
+            path = cfg.model_path or shipped_policy_path(cfg.task)
+            model = load_policy(path, m)
+            task = model.record["config"]["task"]
+        if task != cfg.task:
+            raise ValueError(f"{path} is a {cfg.method} model of task {task}, not {cfg.task}")
+        model.version = f"{'bilstm' if cfg.method == 'fkm-mpc' else 'sac'}-{task}@{file_sha256(path)[:12]}"
+        _CACHE[key] = model
+    return _CACHE[key]
+
+
+def case_controller(cfg: EvalConfig, goal, m: int, length_m: float, index: int):
+    """The per-goal controller of an end-to-end method (fkm-mpc: a fresh plan, seeded by the case)."""
+    from services.experiment.baselines import MPCController, SACController
+
+    if cfg.method == "fkm-mpc":
+        return MPCController(task_spec(cfg.task), learned_model(cfg, m), cfg.mpc, goal, length_m, seed=[cfg.mpc.seed, index])
+    return SACController(learned_model(cfg, m), goal, m)
+
+
 def offline_model(cfg: EvalConfig) -> tuple[int, str]:
-    """(training samples, version) of the offline model; (0, "") for methods without one."""
+    """(training samples, version) of the offline model; (0, "") for methods without one. SAC: the environment
+    steps it was trained on (the paper's Table II counts them in the same column)."""
+    if cfg.method == "fkm-mpc":
+        model = learned_model(cfg)
+        return int(model.meta.get("train_samples", 0)), model.version
+    if cfg.method == "sac":
+        policy = learned_model(cfg)
+        return int(policy.record["steps"]), policy.version
     if not cfg.uses_model:
         return 0, ""
     model = jacobian_source(cfg, 8).est.model
@@ -92,7 +133,9 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
                 "task_time_s": None, "wall_s": time.perf_counter() - wall0}
     goal_rec = gf.goals[index]
     stepper = GoalStepper(spec, cfg.controller, goal, m=gf.m, length_m=gf.object.length_m)
-    source = jacobian_source(cfg, gf.m)
+    end_to_end = cfg.method in END_TO_END
+    source = case_controller(cfg, goal, gf.m, gf.object.length_m, index) if end_to_end else jacobian_source(cfg, gf.m)
+    command_s: list[float] = []
     score = GoalScore(tolerance_m=goal.tolerance_m, time_budget_s=goal.time_budget_s, stop_when="budget")
     applied = np.zeros(spec.n)
     times, errors = [], []
@@ -117,11 +160,16 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         errors.append(err)
         if score.ended:
             break
+        tick0 = time.perf_counter()
         try:
-            r_dot = _command(cfg, spec, stepper, source, sample, elapsed, goal_id, goal_rec, counts)
+            if end_to_end:
+                r_dot = source.command(sample)
+            else:
+                r_dot = _command(cfg, spec, stepper, source, sample, elapsed, goal_id, goal_rec, counts)
         except RuntimeError as e:  # the service would hold and never step again: the case ends here
             reason = str(e)
             break
+        command_s.append(time.perf_counter() - tick0)
         if not stages or stages[-1][1] != stepper.stage:
             stages.append((elapsed, stepper.stage, stepper.stage_reason))
         if start_phase_s is None and stepper.tracking:
@@ -158,6 +206,8 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         "final_positions": np.round(final, 5).tolist(),
         "final_ends_pos": np.round(st.ends_pos, 5).tolist(),
         "period_s": period,
+        "command_ms_mean": round(1000 * float(np.mean(command_s)), 3) if command_s else None,
+        "command_ms_max": round(1000 * float(np.max(command_s)), 3) if command_s else None,
         "errors_m": [round(float(v), 6) for v in e],
         "wall_s": round(time.perf_counter() - wall0, 3),
     })

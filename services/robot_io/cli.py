@@ -11,6 +11,7 @@ import click
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
 from services.options import bus_options, ray_option
+from services.robot_io.goals import MOTION_S
 from services.robot_io.options import dlo_options
 
 TASK = click.Choice(list(TASKS))
@@ -116,7 +117,7 @@ def goals():
 @click.option("--count", type=click.IntRange(1), default=100, show_default=True)
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
 @click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m")
-@click.option("--motion-s", type=(float, float), default=(5.0, 15.0), show_default=True,
+@click.option("--motion-s", type=(float, float), default=MOTION_S, show_default=True,
               help="Range of the random motion before each goal, s.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True,
               help="Spawned processes (the goals do not depend on it).")

@@ -25,6 +25,10 @@ from services.robot_io.parallel import cached_twin, imap_spawn, ordered
 from services.robot_io.twin.catalogue import DLOParams
 
 Row = Annotated[list[float], Field(min_length=2, max_length=4)]
+MOTION_S = (5.0, 15.0)
+"""Range of the random motion before each goal, s (`dlo goals make --motion-s`)."""
+SETTLE_S = 0.5
+"""Hold still this long before keeping the shape, s."""
 
 
 class StartState(BaseModel):
@@ -76,7 +80,12 @@ def load_goals(path: str | Path) -> GoalsFile:
 def run_goal(task: str, dlo: DLOParams, m: int, seed: int, index: int, motion_s: tuple[float, float],
              settle_s: float, dt_s: float = 0.1, motion: MotionConfig | None = None) -> Goal:
     """Goal `index`: reset, random motion for a drawn duration, settle, read the shape (deterministic)."""
-    robot = cached_twin(task, dlo, m)
+    return drive_to_goal(cached_twin(task, dlo, m), task, dlo, seed, index, motion_s, settle_s, dt_s, motion)
+
+
+def drive_to_goal(robot, task: str, dlo: DLOParams, seed: int, index: int, motion_s: tuple[float, float],
+                  settle_s: float, dt_s: float = 0.1, motion: MotionConfig | None = None) -> Goal:
+    """`run_goal` on a given twin of `dlo` (it is reset first and left in the goal's shape)."""
     robot.reset()
     rng = np.random.default_rng([seed, index, 0x60A1])
     steps = int(round(rng.uniform(*motion_s) / dt_s))
@@ -88,7 +97,7 @@ def run_goal(task: str, dlo: DLOParams, m: int, seed: int, index: int, motion_s:
     robot.hold(settle_s)
     state = robot.get_state()
     return Goal(index=index, positions=state.features.tolist(), ends_pos=state.ends_pos.tolist(),
-                ends_quat=state.ends_quat.tolist(), targets=list(range(m)), motion_s=steps * dt_s)
+                ends_quat=state.ends_quat.tolist(), targets=list(range(len(state.features))), motion_s=steps * dt_s)
 
 
 def _goal_job(job: tuple) -> tuple[int, Goal]:
@@ -97,7 +106,7 @@ def _goal_job(job: tuple) -> tuple[int, Goal]:
 
 
 def make_goals(task: str, dlo: DLOParams, count: int, seed: int = 0, m: int = DEFAULT_FEATURES,
-               motion_s: tuple[float, float] = (5.0, 15.0), settle_s: float = 0.5, workers: int = 1,
+               motion_s: tuple[float, float] = MOTION_S, settle_s: float = SETTLE_S, workers: int = 1,
                on_goal=lambda goal: None, ray: str | None = None) -> GoalsFile:
     """`count` goals of `dlo` in `task` (same seed, same goals, whatever the number of workers; `ray`: made
     on that Ray cluster)."""
