@@ -71,3 +71,16 @@ def test_it_truncates_at_the_budget_and_terminates_once_the_goal_is_held(tmp_pat
         assert ends[:19] == [(False, False)] * 19 and ends[19] == (False, True)
     finally:
         env.close()
+
+
+def test_the_readme_example_runs_as_written():
+    import re
+    import subprocess
+    import sys
+
+    readme = (ROOT / "README.md").read_text()
+    rest = readme[readme.index("### As an RL researcher"):]
+    snippet = re.search(r"```python\n(.*?)```", rest, re.S).group(1)
+    out = subprocess.run([sys.executable, "-c", snippet], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert re.search(r"task error \d+\.\d cm", out.stdout), out.stdout

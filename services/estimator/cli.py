@@ -119,7 +119,7 @@ def train(data_path, mcap, task, rig, out, val_data, val_fraction, q, epochs, ba
               help="Data to report the 10-step rollout error on (e.g. the held-out object's); never trained on.")
 @click.option("--hidden", type=int, default=64, show_default=True,
               help="Width of the biLSTM (both directions together); small keeps the MPC's rollouts fast.")
-@click.option("--steps", type=int, default=6000, show_default=True, help="Adam steps.")
+@click.option("--steps", type=int, default=3000, show_default=True, help="Adam steps.")
 @click.option("--batch-size", type=int, default=256, show_default=True)
 @click.option("--lr", type=float, default=1e-3, show_default=True, help="Adam learning rate.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed and data: same model.")

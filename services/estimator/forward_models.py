@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from services.estimator import core
-from services.estimator.model import MODELS_DIR
+from services.estimator.model import MODELS_DIR, load_weights, save_weights
 from services.estimator.samples import Samples
 
 FORMAT = "dlo.forward/v1"
@@ -139,25 +139,16 @@ def save_forward(model: ForwardModel, path: Path) -> Path:
     the network's state and plain metadata (task, training data, sample count)."""
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     f32 = lambda a: torch.from_numpy(np.asarray(a, np.float32))  # noqa: E731
-    payload = {"format": FORMAT, "config": model.cfg.model_dump(), "shape": list(model.shape), "meta": model.meta,
-               "in_mean": f32(model.in_mean), "in_std": f32(model.in_std), "out_mean": f32(model.out_mean),
-               "out_std": f32(model.out_std), "state": {k: v.detach().clone() for k, v in model.net.state_dict().items()}}
-    tmp = path.with_suffix(path.suffix + ".part")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    return path
+    return save_weights({"format": FORMAT, "config": model.cfg.model_dump(), "shape": list(model.shape),
+                         "meta": model.meta, "in_mean": f32(model.in_mean), "in_std": f32(model.in_std),
+                         "out_mean": f32(model.out_mean), "out_std": f32(model.out_std),
+                         "state": {k: v.detach().clone() for k, v in model.net.state_dict().items()}}, path)
 
 
 def load_forward(path: Path) -> ForwardModel:
     """Read a checkpoint written by `save_forward` (ValueError when it is not one)."""
-    import torch
-
-    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a {FORMAT} checkpoint")
+    payload = load_weights(path, FORMAT)
     model = ForwardModel(ForwardConfig(**payload["config"]))
     model.shape = tuple(payload["shape"])
     model.meta = dict(payload["meta"])

@@ -94,8 +94,6 @@ class RBFNModel:
 def save_checkpoint(model: RBFNModel, path: Path) -> Path:
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": FORMAT,
         "centres": torch.from_numpy(np.asarray(model.centres, np.float32)),
@@ -104,19 +102,34 @@ def save_checkpoint(model: RBFNModel, path: Path) -> Path:
         "meta": {**model.meta, "task": model.task, "representation": model.representation,
                  "m": model.m, "l": model.l, "n": model.n, "q": model.q},
     }
+    return save_weights(payload, path)
+
+
+def save_weights(payload: dict, path: Path) -> Path:
+    """`torch.save` of tensors and plain values, written under a .part name and renamed when complete."""
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".part")
     torch.save(payload, tmp)
     tmp.replace(path)
     return path
 
 
-def load_checkpoint(path: Path) -> RBFNModel:
-    """Read a checkpoint written by `save_checkpoint` (weights only; raises ValueError when it is not one)."""
+def load_weights(path: Path, fmt: str) -> dict:
+    """A file of `save_weights` whose "format" is `fmt` (weights only: no pickled objects); ValueError if not."""
     import torch
 
     payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a {FORMAT} checkpoint")
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise ValueError(f"{path} is not a {fmt} file")
+    return payload
+
+
+def load_checkpoint(path: Path) -> RBFNModel:
+    """Read a checkpoint written by `save_checkpoint` (weights only; raises ValueError when it is not one)."""
+    payload = load_weights(path, FORMAT)
     meta = dict(payload["meta"])
     return RBFNModel(task=meta["task"], representation=meta["representation"],
                      centres=payload["centres"].double().numpy(), widths=payload["widths"].double().numpy(),

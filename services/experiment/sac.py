@@ -100,43 +100,31 @@ def train_sac(cfg: SACTrainConfig, out: str | Path, progress: bool = True, comma
 
 def save_policy(policy, path: str | Path, record: dict) -> Path:
     """The actor's weights and the record, weights only."""
-    import torch
+    from services.estimator.model import save_weights
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "record": record,
-               "actor": {k: v.detach().clone() for k, v in policy.actor.state_dict().items()}}
-    tmp = path.with_suffix(path.suffix + ".part")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    return path
+    return save_weights({"format": FORMAT, "record": record,
+                         "actor": {k: v.detach().clone() for k, v in policy.actor.state_dict().items()}}, path)
 
 
 def read_record(path: str | Path) -> dict:
-    """The training record of a policy file (config, steps, wall time, episodes)."""
-    import torch
+    """The training record of a policy file (config, steps, wall time, episodes, command)."""
+    from services.estimator.model import load_weights
 
-    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a {FORMAT} policy file")
-    return payload["record"]
+    return load_weights(path, FORMAT)["record"]
 
 
 def load_policy(path: str | Path, m: int = 8):
     """stable-baselines3's SAC policy for the file's task with the file's actor (the critics stay untrained:
     acting needs only the actor)."""
-    import torch
+    from gymnasium import spaces
     from stable_baselines3.sac.policies import MultiInputPolicy
 
     from services.envs.shape_control import observation_space, velocity_bounds
+    from services.estimator.model import load_weights
 
-    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a {FORMAT} policy file")
+    payload = load_weights(path, FORMAT)
     cfg = SACTrainConfig(**payload["record"]["config"])
     bounds = velocity_bounds(cfg.task).astype(np.float32)
-    from gymnasium import spaces
-
     policy = MultiInputPolicy(observation_space(cfg.task, m), spaces.Box(-bounds, bounds, dtype=np.float32),
                               lr_schedule=lambda _: 0.0, net_arch=list(cfg.net_arch))
     policy.actor.load_state_dict(payload["actor"])

@@ -1,0 +1,1 @@
+"""The shipped SAC policies (package data); see README.md here."""
