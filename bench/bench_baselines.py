@@ -1,7 +1,8 @@
 """Per-tick compute of the paper's other rows on this machine: fkm-mpc (MPPI on the biLSTM forward model,
 target ≤ 50 ms) and sac (the policy's action, target ≤ 2 ms), with the shipped models and the eval's
 settings, timed on the states of real twin episodes (goals 0-1 of results/goals-<task>.json, 10 s each;
-only the command is timed, not the twin). The verdict is on the 95th percentile of the ticks.
+only the command is timed, not the twin). The verdict is on the 95th percentile of the ticks. A task
+whose model is not shipped is reported as such and not timed.
 
     .venv/bin/python bench/bench_baselines.py
 """
@@ -60,8 +61,15 @@ def main() -> int:
     ok = True
     print(f"{'method':8} {'task':4} {'ticks':>5} {'mean ms':>8} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} "
           f"{'target':>7} {'p95/target':>10}")
+    from services.estimator.forward_models import shipped_fkm_path
+    from services.experiment.sac import shipped_policy_path
+
+    shipped = {"fkm-mpc": shipped_fkm_path, "sac": shipped_policy_path}
     for method, target in TARGETS_MS.items():
         for task in ("2d", "3d"):
+            if not shipped[method](task).exists():
+                print(f"{method:8} {task:4} no shipped model ({shipped[method](task).name}): not timed")
+                continue
             t = tick_times_ms(task, method)
             p95 = percentile(t, 95)
             met = p95 <= target
