@@ -62,7 +62,7 @@ def jacobian_source(cfg: EvalConfig, m: int):
 
 def learned_model(cfg: EvalConfig, m: int = 8):
     """fkm-mpc: the biLSTM forward model; sac: the SAC policy (per process, loaded once)."""
-    key = ("learned", cfg.method, str(cfg.model_path), m)
+    key = ("learned", cfg.task, cfg.method, str(cfg.model_path), m)
     if key not in _CACHE:
         from services.estimator.samples import file_sha256
 
