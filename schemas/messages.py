@@ -26,6 +26,12 @@ class FeaturePositions(Message):
     positions: Positions
     confidence: list[Annotated[float, Field(ge=0.0, le=1.0)]] | None = Field(
         None, max_length=MAX_FEATURES, description="per-feature confidence in [0, 1] (vision)")
+    predicted: list[bool] | None = Field(
+        None, max_length=MAX_FEATURES, description="per feature: true when it was not seen as a whole marker in this "
+                                                   "frame (hidden, cut, merged, out of view) and comes from the "
+                                                   "tracker's prediction (vision)")
+    capture_ns: int | None = Field(None, ge=0, description="when the camera took the frame, ns since the Unix epoch "
+                                                           "(stamp_ns is when this message was published)")
     valid: bool = Field(True, description="false: the features are not usable; `reason` says why")
     reason: str = Field("", max_length=500)
 
@@ -34,6 +40,8 @@ class FeaturePositions(Message):
         same_shape(self.positions)
         if self.confidence is not None and len(self.confidence) != len(self.positions):
             raise ValueError("confidence must have one entry per feature")
+        if self.predicted is not None and len(self.predicted) != len(self.positions):
+            raise ValueError("predicted must have one entry per feature")
         if self.valid and not self.positions:
             raise ValueError("a valid sample needs at least one feature")
         return self
@@ -266,6 +274,8 @@ class CameraFrame(Message):
                                                        "(None: take it from the calibration)")
     marker_radius_m: Finite | None = Field(None, gt=0, description="radius of the spherical markers in view, m, "
                                                                    "when the publisher knows it (the twin)")
+    capture_ns: int | None = Field(None, ge=0, description="when the camera took the frame, ns since the Unix epoch "
+                                                           "(stamp_ns is when this message was published)")
 
 
 class ServiceHealth(Message):

@@ -28,21 +28,6 @@ def test_vision_meets_its_accuracy_targets_in_the_twin(task, frames, mean_mm, p9
     assert result["mean_error_mm"] <= mean_mm and result["p95_error_mm"] <= p95_mm, result
 
 
-def test_an_occluded_marker_makes_the_rendered_frame_invalid(twin2d):
-    camera = TwinCamera(twin2d)
-    pipe = VisionPipeline(VisionConfig(task="2d"))
-    ends = twin2d.get_state().ends_pos
-    assert pipe.process(decode_frame(camera.frame_message(0)), ends).valid
-    # something grey held just above feature 3 hides it from the camera
-    marker = twin2d.observe().features[3]
-    cover = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.02, 0.02, 0.002], rgbaColor=[0.5, 0.5, 0.5, 1],
-                                 physicsClientId=twin2d.client)
-    pb.createMultiBody(baseMass=0, baseVisualShapeIndex=cover, basePosition=(marker + [0, 0, 0.03]).tolist(),
-                       physicsClientId=twin2d.client)
-    result = pipe.process(decode_frame(camera.frame_message(1)), ends)
-    assert not result.valid and "missing marker: found 7 of 8" in result.reason
-
-
 def test_the_camera_does_not_change_the_physics(twin2d):
     plain = TwinRobot(TwinConfig(task="2d", dlo=resolve_one("test")))
     plain.connect()

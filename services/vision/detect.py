@@ -97,7 +97,10 @@ class Judgement:
     keep: np.ndarray  # (k_all,) bool: which of the blobs given are markers (the rest is noise)
     markers: Blobs
     confidence: np.ndarray  # (k,) in [0, 1]
-    reason: str  # "" when the frame is usable
+    reason: str  # "" when every marker is whole and in view, one blob each
+    ratio: np.ndarray  # (k,) area / a whole marker's expected area
+    merged: np.ndarray  # (k,) bool: two or more markers in one blob
+    cut: np.ndarray  # (k,) bool: part of the marker hidden or out of view
 
 
 def judge_blobs(blobs: Blobs, expected_area_px: np.ndarray, m: int, cfg: DetectorConfig) -> Judgement:
@@ -128,4 +131,10 @@ def judge_blobs(blobs: Blobs, expected_area_px: np.ndarray, m: int, cfg: Detecto
         reason = f"missing marker: found {len(markers)} of {m}"
     elif len(markers) > m:
         reason = f"ambiguous: {len(markers)} marker-like blobs for {m} markers"
-    return Judgement(keep, markers, confidence, reason)
+    return Judgement(keep, markers, confidence, reason, ratio, merged, (cut | markers.at_border) & ~merged)
+
+
+def merged_count(ratio: np.ndarray) -> np.ndarray:
+    """How many markers a merged blob of `ratio` × a marker's area stands for: at least 2 (overlapping
+    markers hide part of each other, so the area undercounts them)."""
+    return np.maximum(2, np.ceil(np.asarray(ratio, float) - 0.25)).astype(int)

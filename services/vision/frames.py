@@ -28,6 +28,7 @@ class Frame:
     step: int | None = None
     sim_time_s: float | None = None
     stamp_ns: int | None = None
+    capture_ns: int | None = None  # when the camera took it, ns since the Unix epoch
 
 
 def encode_frame(frame: Frame, *, encoding: str = "jpeg", jpeg_quality: int = 90, camera_name: str = "top") -> CameraFrame:
@@ -49,7 +50,7 @@ def encode_frame(frame: Frame, *, encoding: str = "jpeg", jpeg_quality: int = 90
         data_b64=base64.b64encode(data.tobytes()).decode(), depth_b64=depth_b64, depth_scale_m=DEPTH_SCALE_M,
         intrinsics=cam.K.tolist(), distortion=cam.distortion.tolist(), world_from_camera=cam.world_from_camera.tolist(),
         step=frame.step, sim_time_s=frame.sim_time_s, plane_z_m=frame.plane_z_m,
-        marker_radius_m=frame.marker_radius_m, **extra)
+        marker_radius_m=frame.marker_radius_m, capture_ns=frame.capture_ns, **extra)
 
 
 def decode_frame(msg: CameraFrame) -> Frame:
@@ -67,4 +68,4 @@ def decode_frame(msg: CameraFrame) -> Frame:
                       width=msg.width, height=msg.height, distortion=np.asarray(msg.distortion, float))
     return Frame(bgr=bgr, camera=cam, depth_m=depth, plane_z_m=msg.plane_z_m, marker_radius_m=msg.marker_radius_m,
                  seq=msg.seq, step=msg.step,
-                 sim_time_s=msg.sim_time_s, stamp_ns=msg.stamp_ns)
+                 sim_time_s=msg.sim_time_s, stamp_ns=msg.stamp_ns, capture_ns=msg.capture_ns)

@@ -63,7 +63,7 @@ class VisionShell:
         except Exception as e:  # noqa: BLE001 - a bad frame must not take the service down
             self.svc.log.exception("frame %s failed", frame.seq)
             return self.refuse(f"{type(e).__name__}: {e}", frame.step, frame.sim_time_s)
-        return self.publish(result.message(self.seq, frame.step, frame.sim_time_s))
+        return self.publish(result.message(self.seq, frame.step, frame.sim_time_s, frame.capture_ns))
 
     def refuse(self, reason: str, step: int | None = None, sim_time_s: float | None = None) -> FeaturePositions:
         self.pipeline.tracker.miss()
@@ -111,7 +111,8 @@ def run(source: SourceSpec, bus_config: BusConfig, config: VisionConfig, calib: 
             for seq, bgr in enumerate(local_frames(source)):
                 if svc.stop.is_set():
                     break
-                shell.handle(Frame(bgr=bgr, camera=calib.camera(), plane_z_m=calib.plane_z_m, seq=seq))
+                shell.handle(Frame(bgr=bgr, camera=calib.camera(), plane_z_m=calib.plane_z_m, seq=seq,
+                                   capture_ns=time.time_ns()))
                 next_s += period_s
                 svc.wait(max(0.0, next_s - time.monotonic()))
         svc.log.info("%d of %d frames valid", shell.valid_frames, shell.frames)

@@ -7,7 +7,9 @@ the previous order, predicted forward with each feature's velocity: each feature
 detection, the match must be one-to-one, within a plausible step, and clear by a margin. That keeps the
 order when the object curls back on itself, where a chain could jump across the loop. When the match
 fails (the object snapped through, frames were lost) the chain is tried again, with all its checks.
-Anything unclear is reported, never guessed.
+Anything unclear in a frame where every marker is whole and in view is reported, never guessed; once
+tracking, a frame with hidden, cut or merged markers goes through `follow` (services/vision/occlusion.py):
+every feature is still given, those not seen as a whole marker flagged as predicted.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, Field
+
+from services.vision.occlusion import Observations, Tracked, track_through_occlusion
 
 
 class TrackerConfig(BaseModel):
@@ -26,6 +30,13 @@ class TrackerConfig(BaseModel):
     max_link_ratio: float = Field(2.0, ge=1, description="chain: no link longer than this times the median link (the "
                                                          "markers are evenly spread; a bent link is at least 0.64 of one)")
     max_missed_frames: int = Field(5, ge=0, description="after this many unusable frames in a row, stop predicting")
+    min_seen_fraction: float = Field(0.5, ge=0, le=1, description="through occlusion: at least this share of the "
+                                                                  "features must be matched to a whole or cut marker")
+    link_stretch: float = Field(1.03, ge=1, description="through occlusion: a link may be this times its longest "
+                                                        "length seen in frames without occlusion")
+    predicted_confidence: float = Field(0.5, ge=0, le=1, description="confidence of a feature predicted for one frame")
+    age_decay: float = Field(0.85, gt=0, le=1, description="a predicted feature's confidence shrinks by this each "
+                                                           "further frame it stays predicted")
 
 
 @dataclass
@@ -125,12 +136,21 @@ class FeatureTracker:
         self.m = m
         self.config = config or TrackerConfig()
         self.longest_link_m: float | None = None  # longest link between consecutive features seen while tracking
+        self.link_limit_m: np.ndarray | None = None  # (m-1,) longest length of each link in unoccluded frames, m
         self.reset()
 
     def reset(self) -> None:
         self.positions: np.ndarray | None = None
         self.velocity: np.ndarray | None = None  # m per frame
         self.missed = 0
+        self.predicted_age = np.zeros(self.m, int)  # frames each feature has been predicted in a row
+
+    def prediction(self, motion_m: np.ndarray | None = None) -> np.ndarray:
+        """Where the features are expected in this frame: the last positions moved by `motion_m` (m, l) when
+        the caller knows the motion since the last frame (Ĵ ṙ Δt), else by the last velocity."""
+        if motion_m is not None:
+            return self.positions + np.asarray(motion_m, float)[:, : self.positions.shape[1]]
+        return self.positions + self.velocity * (self.missed + 1)
 
     def miss(self) -> None:
         """A frame without a usable detection: the prediction runs on, until it is too old to trust."""
@@ -145,8 +165,11 @@ class FeatureTracker:
         return order_from_end(pts, ends[0], self.config.chain_ratio, ends[1] if len(ends) > 1 else None, max_link,
                               self.config.max_link_ratio)
 
-    def update(self, points: np.ndarray, ends: np.ndarray | None = None) -> Ordered:
-        """`ends`: world positions of grasped end 0 (and end 1), needed to start or restart the order."""
+    def update(self, points: np.ndarray, ends: np.ndarray | None = None, motion_m: np.ndarray | None = None,
+               miss_on_failure: bool = True) -> Ordered:
+        """A frame where every marker is one whole blob. `ends`: world positions of grasped end 0 (and end 1),
+        needed to start or restart the order; `motion_m`: see `prediction`. `miss_on_failure=False`: a
+        frame that cannot be matched leaves the track as it was (the caller tries `follow` next)."""
         cfg = self.config
         pts = np.asarray(points, float)
         ends = None if ends is None else np.atleast_2d(np.asarray(ends, float))[:, : pts.shape[-1]]
@@ -157,22 +180,47 @@ class FeatureTracker:
             result = self._chain(pts, ends)
         else:
             frames = self.missed + 1
-            result = match_to_prediction(self.positions + self.velocity * frames, pts, cfg.max_step_m * frames,
-                                         cfg.min_margin_m)
+            result = match_to_prediction(self.prediction(motion_m), pts, cfg.max_step_m * frames, cfg.min_margin_m)
             if result.index is None:
                 restart = self._chain(pts, ends)
                 if restart.index is not None:
                     self.reset()
                     result = restart
         if result.index is None:
-            self.miss()
+            if miss_on_failure:
+                self.miss()
             return result
         ordered = result.positions_of(pts)
         tracked = self.positions is not None
-        self.velocity = (ordered - self.positions) / (self.missed + 1) if tracked else np.zeros_like(ordered)
-        self.positions = ordered
-        self.missed = 0
-        if tracked and self.m > 1:
-            link = float(np.linalg.norm(np.diff(ordered, axis=0), axis=1).max())
-            self.longest_link_m = max(self.longest_link_m or 0.0, link)
+        self._moved_to(ordered, np.zeros(self.m, bool))
+        if self.m > 1:
+            links = np.linalg.norm(np.diff(ordered, axis=0), axis=1)
+            self.link_limit_m = links if self.link_limit_m is None else np.maximum(self.link_limit_m, links)
+            if tracked:
+                self.longest_link_m = max(self.longest_link_m or 0.0, float(links.max()))
         return result
+
+    def _moved_to(self, positions: np.ndarray, predicted: np.ndarray) -> None:
+        tracked = self.positions is not None
+        self.velocity = (positions - self.positions) / (self.missed + 1) if tracked else np.zeros_like(positions)
+        self.positions = positions
+        self.missed = 0
+        self.predicted_age = np.where(predicted, self.predicted_age + 1, 0)
+
+    def follow(self, obs: Observations, motion_m: np.ndarray | None = None) -> Tracked | str:
+        """A frame with hidden, cut or merged markers, while tracking: every feature, those not seen whole
+        flagged as predicted (services/vision/occlusion.py); or why not (a str) when too little is seen."""
+        cfg = self.config
+        if self.positions is None:
+            return "markers hidden, cut or merged before the order along the object is known"
+        frames = self.missed + 1
+        limits = (self.link_limit_m * cfg.link_stretch if self.link_limit_m is not None
+                  else np.full(max(self.m - 1, 0), np.inf))
+        out = track_through_occlusion(self.prediction(motion_m), obs, cfg.max_step_m * frames, limits,
+                                      self.predicted_age, cfg.predicted_confidence, cfg.age_decay)
+        seen = int(np.isin(out.blob, np.flatnonzero(obs.count == 1)).sum())
+        if seen < cfg.min_seen_fraction * self.m or not (~out.predicted).any():
+            self.miss()
+            return f"too little in view to track: {seen} of {self.m} markers seen, {int((~out.predicted).sum())} whole"
+        self._moved_to(out.positions, out.predicted)
+        return out

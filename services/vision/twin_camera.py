@@ -13,6 +13,7 @@ The twin rebuilds its world on reset(); the dressing follows (it is redone when 
 
 from __future__ import annotations
 
+import time
 from typing import Literal
 
 import numpy as np
@@ -83,10 +84,11 @@ class TwinCamera:
         self.markers.place(features)
         state = robot.get_state()
         self.grippers.place(state.ends_pos, state.ends_quat)
+        captured_ns = time.time_ns()  # the twin's shutter: the state drawn is the state now
         img = self.renderer.render(self.rng)
         plane = float(np.mean(features[:, 2])) if robot.task.l == 2 else None
         return Frame(bgr=img.bgr, camera=self.renderer.camera, depth_m=img.depth_m, plane_z_m=plane,
-                     marker_radius_m=self.marker_radius_m, sim_time_s=state.sim_time_s)
+                     marker_radius_m=self.marker_radius_m, sim_time_s=state.sim_time_s, capture_ns=captured_ns)
 
     def frame_message(self, seq: int, step: int | None = None, frame: Frame | None = None) -> CameraFrame:
         frame = frame or self.render()
