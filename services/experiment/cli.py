@@ -97,6 +97,9 @@ def parameter_options(func):
 @click.option("--via-bus", is_flag=True,
               help="Run through the real services on sim clock (router, robot-io, estimator, controller), one case "
                    "after the other; ours and ours-offline only.")
+@click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
+              help="What the controller sees: the twin's ground truth, or the twin's camera through dlo vision's "
+                   "pipeline (in process; through occlusion its features are partly predicted). Scored on the truth.")
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="RBFN checkpoint (default: the shipped model of the task).")
 @click.option("--start-phase/--no-start-phase", default=None,
@@ -113,7 +116,8 @@ def parameter_options(func):
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...), or a run's summary.json (its "
                    "recorded parameters: `rerun_command` in every summary re-runs it so); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, model_path, start_phase,
+def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, features_source,
+                 model_path, start_phase,
                  crossing, approach, recovery, config_path, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
     the object) for 30 s of sim time at 10 Hz, and score it the paper's way (success: final task error under 5 cm; averages over the successful cases).
@@ -129,6 +133,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
       dlo eval --task 2d --method wls --goals results/goals-2d.json --out /tmp/wls --cases 10 --wls-window 30
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/seq --sequence
+      dlo eval --task 3d --method ours --goals results/goals-3d.json --out /tmp/vis --cases 4 --features vision
       dlo report results/control-*      # one table of every run
     """
     from tqdm import tqdm
@@ -149,6 +154,8 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     _set(over, "controller.stuck.enabled", recovery)
     fields = merged(base, over)
     fields.pop("task", None), fields.pop("method", None)
+    if features_source == "vision":
+        fields["features"] = "vision"
     if model_path is not None:
         fields["model_path"] = model_path
     try:
@@ -169,6 +176,9 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
             bar.set_postfix(success=f"{done['ok']}/{bar.n}")
 
         try:
+            if via_bus and features_source == "vision":
+                raise click.BadParameter("--features vision runs in process; --via-bus takes the controller's own "
+                                         "--features", param_hint="--features")
             if sequence and via_bus:
                 raise click.BadParameter("--sequence runs in process; --via-bus is not for it", param_hint="--sequence")
             if ray_address and (sequence or via_bus):

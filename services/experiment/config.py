@@ -12,6 +12,7 @@ from services.controller.config import ControllerConfig
 from services.estimator.adaptive import OnlineConfig
 from services.robot_io.pose_servo import PoseServo
 from services.experiment.realism import Realism
+from services.experiment.vision_loop import VisionLoopConfig
 from services.experiment.wls import WLSConfig
 from services.tuned import controller_settings, merged, online_settings
 
@@ -30,6 +31,9 @@ class EvalConfig(BaseModel):
     online: OnlineConfig = Field(description="online update law (the estimator's config); disabled for ours-offline")
     wls: WLSConfig = Field(default_factory=WLSConfig)
     replay: PoseServo = Field(default_factory=PoseServo, description="replay: the end pose servo toward the goal's recorded end poses")
+    features: Literal["twin", "vision"] = Field("twin", description="what the controller sees: the twin's ground "
+                                                                 "truth, or its camera through dlo vision's pipeline")
+    vision: VisionLoopConfig = Field(default_factory=VisionLoopConfig, description="features=vision: camera and pipeline")
     tolerance_m: float = Field(0.05, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
     time_budget_s: float = Field(30.0, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
     realism: Realism = Field(default_factory=Realism, description="feature noise and actuation delay (none by default)")

@@ -54,6 +54,16 @@ def summarize(cases: list[dict], **extra) -> dict:
         "recoveries": sum(c.get("recoveries", 0) for c in cases),
         "avg_case_wall_s": _mean(c.get("wall_s") for c in cases),
     }
+    vision = [c for c in cases if c.get("features") == "vision"]
+    if vision:
+        frames = sum(c.get("vision_frames", 0) for c in vision)
+        summary.update({
+            "features": "vision",
+            "vision_frames": frames,
+            "vision_held_steps": sum(c.get("vision_held_steps", 0) for c in vision),
+            "vision_predicted_frames": sum(c.get("vision_predicted_frames", 0) for c in vision),
+            "vision_mean_error_mm": _mean(c.get("vision_mean_error_mm") for c in vision),
+        })
     return {**extra, **summary}
 
 

@@ -2,7 +2,10 @@
 
 Each tick does what the services do in sim clock, with the same code: the twin's state becomes a
 `Sample`, the controller's `GoalStepper` builds the estimator request and the command, and the
-estimator's `JacobianServer` (the bus service's core) answers it; only the bus is left out.
+estimator's `JacobianServer` (the bus service's core) answers it; only the bus is left out. With
+`features="vision"` the Sample's positions come from the twin's camera through `dlo vision`'s pipeline
+(services/experiment/vision_loop.py, the prediction x̂ = x + Ĵ ṙ Δt from the last reply); a frame without
+usable features holds the robot for the tick, as the controller does. The score is always the true error.
 
     cfg = EvalConfig.build("2d", "ours")
     case = run_case(cfg, load_goals("goals.json"), index=0)     # a dict: success, errors, ...
@@ -24,6 +27,7 @@ from services.controller.validation import GoalRejected, ObjectLimits, validate_
 from services.experiment.config import EvalConfig
 from services.experiment.realism import DelayLine, seen_features
 from services.robot_io.pose_servo import pose_velocity
+from services.experiment.vision_loop import VisionLoop, predicted_motion
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
 from services.robot_io.parallel import cached_twin, imap_spawn
@@ -97,6 +101,10 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     applied = np.zeros(spec.n)
     times, errors = [], []
     counts = {"undone_steps": 0, "clipped_steps": 0, "updates": 0}
+    eyes = VisionLoop(robot, cfg.vision) if cfg.features == "vision" else None
+    counts.update({"vision_frames": 0, "vision_held_steps": 0, "vision_predicted_frames": 0} if eyes else {})
+    feature_err_mm: list[float] = []
+    reply_holder: dict = {}
     start_phase_s = probe_end_s = None
     stages: list[tuple[float, str, str]] = []  # (elapsed s, stage entered, why)
     reason = ""
@@ -107,9 +115,6 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     delay = DelayLine(realism.actuation_delay_steps, spec.n)
     while True:
         st = robot.get_state()
-        seen = seen_features(st.features, realism.feature_noise_m, rng)
-        sample = Sample(positions=seen, ends_pos=st.ends_pos, ends_quat=st.ends_quat, r_dot_applied=applied,
-                        time_s=st.sim_time_s, step=step, state_step=step)
         elapsed = round(st.sim_time_s - t0, 9)  # sums of 0.1 s steps: no 4.6999… in the records
         err = task_error_norm(target_error(st.features, goal.desired, goal.targets))  # scored on the true shape
         score.observe(elapsed, err)
@@ -117,8 +122,24 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         errors.append(err)
         if score.ended:
             break
+        seen = seen_features(st.features, realism.feature_noise_m, rng)
+        if eyes is not None:
+            view = eyes.look(st, predicted_motion(reply_holder.get("jacobian"), reply_holder.get("targets", []), gf.m,
+                                                  spec.l, applied, period))
+            counts["vision_frames"] += 1
+            if not view.valid:  # the controller holds: zero velocity for the tick, no transition across it
+                counts["vision_held_steps"] += 1
+                stepper.forget()
+                applied = robot.send_action(delay.push(np.zeros(spec.n)), period).r_dot
+                step += 1
+                continue
+            counts["vision_predicted_frames"] += bool(view.predicted.any())
+            feature_err_mm.append(float(np.linalg.norm(view.positions - st.features, axis=1).mean() * 1e3))
+            seen = view.positions
+        sample = Sample(positions=seen, ends_pos=st.ends_pos, ends_quat=st.ends_quat, r_dot_applied=applied,
+                        time_s=st.sim_time_s, step=step, state_step=step)
         try:
-            r_dot = _command(cfg, spec, stepper, source, sample, elapsed, goal_id, goal_rec, counts)
+            r_dot = _command(cfg, spec, stepper, source, sample, elapsed, goal_id, goal_rec, counts, reply_holder)
         except RuntimeError as e:  # the service would hold and never step again: the case ends here
             reason = str(e)
             break
@@ -158,6 +179,8 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         "final_positions": np.round(final, 5).tolist(),
         "final_ends_pos": np.round(st.ends_pos, 5).tolist(),
         "period_s": period,
+        "features": cfg.features,
+        "vision_mean_error_mm": round(float(np.mean(feature_err_mm)), 3) if feature_err_mm else None,
         "errors_m": [round(float(v), 6) for v in e],
         "wall_s": round(time.perf_counter() - wall0, 3),
     })
@@ -165,8 +188,9 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
 
 
 def _command(cfg, spec, stepper: GoalStepper, source, sample: Sample, elapsed: float, goal_id: str, goal_rec,
-             counts: dict) -> np.ndarray:
-    """This tick's ṙ for the method; RuntimeError when the loop would have to hold (refused, law error)."""
+             counts: dict, last_reply: dict | None = None) -> np.ndarray:
+    """This tick's ṙ for the method; RuntimeError when the loop would have to hold (refused, law error).
+    `last_reply` gets the reply's jacobian and targets (for vision's prediction)."""
     if cfg.method == "replay":
         return pose_velocity(spec, sample.ends_pos, sample.ends_quat, np.asarray(goal_rec.ends_pos),
                                np.asarray(goal_rec.ends_quat), cfg.replay)
@@ -174,6 +198,8 @@ def _command(cfg, spec, stepper: GoalStepper, source, sample: Sample, elapsed: f
     if not reply.ok:
         raise RuntimeError(f"estimator refused the request: {reply.error}")
     counts["updates"] = reply.update_count
+    if last_reply is not None:
+        last_reply.update(jacobian=reply.jacobian, targets=reply.targets)
     try:
         r_dot = stepper.command(sample, np.asarray(reply.jacobian, dtype=float), elapsed)
     except ValueError as e:
