@@ -48,7 +48,9 @@ def test_vision_service_publishes_ordered_features_and_answers_bad_frames(router
             got = answer_to(bus, out, publish, lambda f, k=step: f.step == k)
             assert got.source == "vision" and got.valid, got.reason
             assert np.abs(np.array(got.positions) - s.features).max() < 0.003
-            assert len(got.confidence) == 8
+            assert len(got.confidence) == 8 and got.predicted == [False] * 8
+            # stamped with the camera's capture time, carried from the frame, not the time vision published
+            assert frame.capture_ns is not None and got.capture_ns == frame.capture_ns < got.stamp_ns
 
         broken = frame.model_copy(update={"data_b64": base64.b64encode(b"not an image").decode(), "step": 10})
         got = answer_to(bus, out, lambda: frame_pub.put(broken), lambda f: f.step == 10)

@@ -33,6 +33,7 @@ from services.controller.config import ControllerConfig
 from services.controller.control_law import is_safe_command
 from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.step import GoalStepper, Sample, sample_of
+from services.controller.pairing import StateHistory
 from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
                                             parse_goal, validate_goal)
 
@@ -87,6 +88,9 @@ class ControllerService:
         feature_key = keys.FEATURES_TWIN if cfg.features_source == "twin" else keys.FEATURES_VISION
         self.features: Latest[FeaturePositions] = b.latest(feature_key)
         self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE)
+        self.history = StateHistory()  # wall clock: the state of each feature sample's instant (pairing.py)
+        if cfg.clock == "wall":
+            b.subscribe(keys.ROBOT_STATE, self.history.add)
         b.subscribe(keys.GOAL, self._on_goal, on_invalid=self._on_bad_goal)
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
         b.subscribe(keys.ROBOT_HOME, lambda r: self._on_robot_request("sent the robot home", r))
@@ -272,6 +276,9 @@ class ControllerService:
                 age = now - box.received_mono_s
                 if age > self.cfg.stale_after_s:
                     return None, f"{name} are stale: the newest is {age:.2f} s old (bound {self.cfg.stale_after_s:g} s)"
+            s, why = self.history.pair(f, self.cfg.period_s)
+            if s is None:
+                return None, why
         return Observation(s, f, max(self.state.received_mono_s, self.features.received_mono_s)), ""
 
     @property
@@ -384,7 +391,7 @@ class ControllerService:
         if run.start_time_s is None:
             run.start_time_s = now_s
         run.last_time_s = now_s
-        sample = sample_of(obs.state, obs.features, x, self.cfg.period_s)
+        sample = sample_of(obs.state, obs.features, x, self.cfg.period_s, wall_clock=self.cfg.clock == "wall")
         run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": now_s - run.start_time_s,
                       "reached": "scored"}
         err = task_error_norm(run.stepper.task_error(sample))

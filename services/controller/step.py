@@ -25,6 +25,7 @@ from schemas.messages import EndEffectorState, FeaturePositions, JacobianRequest
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.controller.control_law import bound_velocity
+from services.controller.pairing import capture_time_ns
 from services.controller.approach import is_bent
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
 from services.controller.scoring import target_error, task_error_norm
@@ -49,10 +50,14 @@ class Sample:
     state_step: int | None = None  # twin step of the robot state, if known
 
 
-def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, period_s: float) -> Sample:
+def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, period_s: float,
+              wall_clock: bool = False) -> Sample:
     """The tick's Sample from the messages it acts on; the features' time is sim time on the twin (or their step
-    × the period), else their stamp."""
-    if features.sim_time_s is not None:
+    × the period), else their stamp. `wall_clock`: their capture time (the state given is the one of that
+    instant: services/controller/pairing.py)."""
+    if wall_clock:
+        time_s = capture_time_ns(features) * 1e-9
+    elif features.sim_time_s is not None:
         time_s = float(features.sim_time_s)
     elif features.step is not None:
         time_s = features.step * period_s
