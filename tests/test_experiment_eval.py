@@ -102,3 +102,23 @@ def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):
     assert bus["updates"] == local["updates"] > 0              # the online update acted the same number of times
     assert json.loads((tmp_path / "bus" / "summary.json").read_text())["parameters"]["online"]["max_step_gain"] == 0.5
     assert np.allclose(bus["errors_m"], local["errors_m"], atol=1e-6)
+
+
+def test_eval_with_vision_in_the_loop(tmp_path):
+    goals = tmp_path / "goals-3d.json"
+    make_goals("3d", resolve_one("test"), count=2, seed=7, motion_s=(2.0, 3.0)).save(goals)
+    truth, seen = tmp_path / "twin", tmp_path / "vision"
+    for out, features in ((truth, "twin"), (seen, "vision")):
+        run_eval("--task", "3d", "--method", "ours", "--goals", str(goals), "--out", str(out), "--workers", "1",
+                 "--budget-s", "2", "--features", features)
+    by_truth, by_vision = read_cases(truth), read_cases(seen)
+    for t, v in zip(by_truth, by_vision):
+        assert v["features"] == "vision" and t["features"] == "twin"
+        assert v["vision_frames"] == 20 and v["vision_held_steps"] == 0   # every tick saw every feature
+        assert v["vision_mean_error_mm"] < 5.0                            # what the controller saw, against the truth
+        assert v["initial_error_m"] == pytest.approx(t["initial_error_m"])  # scored on the true shape, both
+        assert v["errors_m"] != t["errors_m"]                             # but steered by what the camera saw
+        assert v["errors_m"][-1] < v["initial_error_m"]                   # toward the goal
+    summary = json.loads((seen / "summary.json").read_text())
+    assert summary["features"] == "vision" and summary["vision_frames"] == 40
+    assert summary["parameters"]["features"] == "vision"

@@ -144,9 +144,22 @@ def test_a_gripper_hiding_a_marker_leaves_the_feature_predicted(twin2d):
         assert result.confidence[7] == pytest.approx(0.5 * 0.85 ** (seq - 1))  # confidence falls while predicted
 
 
-def test_the_object_hiding_its_own_markers_in_3d():
+@pytest.fixture(scope="module")
+def thick_3d() -> dict:
     # random object 9: 28 mm thick, its own cable hides parts of its markers once it swings toward the camera
-    result = run_check("3d", "test", 9, frames=14, seed=0, progress=False)
+    return run_check("3d", "test", 9, frames=14, seed=0, progress=False)
+
+
+def test_the_object_hiding_its_own_markers_in_3d(thick_3d):
+    result = thick_3d
     assert result["valid_frames"] == 14, result
     assert result["predicted_features"] > 0 and "partly occluded marker" in result["predicted_because"], result
     assert result["mean_error_mm"] <= 5.0 and result["predicted_max_error_mm"] <= 15.0, result
+
+
+def test_a_second_view_sees_what_the_object_hides_from_the_first(thick_3d):
+    one = thick_3d
+    two = run_check("3d", "test", 9, frames=14, seed=0, progress=False, cameras=2)
+    assert two["cameras"] == 2 and two["valid_frames"] == 14, two
+    assert two["predicted_features"] < one["predicted_features"], (one, two)
+    assert two["mean_error_mm"] <= 5.0, two

@@ -19,13 +19,15 @@ BOARD = (9, 6)
 SQUARE_M = 0.04
 TABLE_SQUARE_M = 0.1  # a large board (1.0 x 0.7 m) on the table: a small one nearly facing the camera leaves
 TABLE_BOARD_ORIGIN_M = (-0.4, -0.25, 0.0)  # the tilt ambiguous against the position (±1° at 1.45 m)
+TABLE_BOARD_ORIGIN_3D_M = (-0.4, 0.1, 0.0)  # the 3D cameras look at the hanging object: the floor they see is farther
 
 
 @dataclass
 class CalibrationViews:
     views: list[np.ndarray]  # BGR images of the board at random poses
-    table_view: np.ndarray  # BGR image of a TABLE_SQUARE_M board lying on the table at TABLE_BOARD_ORIGIN_M, yaw 0
+    table_view: np.ndarray  # BGR image of a TABLE_SQUARE_M board lying on the table at table_origin_m, yaw 0
     camera: CameraModel  # the truth
+    table_origin_m: tuple[float, float, float] = TABLE_BOARD_ORIGIN_M
 
 
 def _quat_about(axis: np.ndarray, angle: float) -> list[float]:
@@ -43,7 +45,7 @@ def supersampled(cam: CameraModel, factor: int) -> CameraModel:
 
 
 def render_calibration_views(n_views: int = 8, seed: int = 0, setup: CameraSetup | None = None,
-                             supersample: int = 2) -> CalibrationViews:
+                             supersample: int = 2, table_origin_m=TABLE_BOARD_ORIGIN_M) -> CalibrationViews:
     """Views at `setup`'s size, each rendered `supersample` times larger and averaged down: a lens and
     a sensor blur edges like that; hard-edged renders put chessboard corners off by up to ~0.3 px."""
     setup = setup or CameraSetup.for_task("2d", noise_std=1.0)
@@ -76,11 +78,11 @@ def render_calibration_views(n_views: int = 8, seed: int = 0, setup: CameraSetup
             place_bodies(c, board, origin, q)
             views.append(shoot())
         place_bodies(c, board, (0, 0, -50.0), (0, 0, 0, 1))
-        place_bodies(c, add_chessboard(c, BOARD, TABLE_SQUARE_M), TABLE_BOARD_ORIGIN_M, (0, 0, 0, 1))
+        place_bodies(c, add_chessboard(c, BOARD, TABLE_SQUARE_M), table_origin_m, (0, 0, 0, 1))
         table_view = shoot()
     finally:
         pb.disconnect(c)
-    return CalibrationViews(views, table_view, supersampled(cam, supersample))
+    return CalibrationViews(views, table_view, supersampled(cam, supersample), tuple(table_origin_m))
 
 
 def _rotation_taking_z_to(direction: np.ndarray) -> list[float]:
@@ -101,6 +103,6 @@ def write_views(views: CalibrationViews, out_dir: Path) -> dict:
     cv2.imwrite(str(out_dir / "table.png"), views.table_view)
     truth = {"K": views.camera.K.tolist(), "world_from_camera": views.camera.world_from_camera.tolist(),
              "board": list(BOARD), "square_mm": SQUARE_M * 1000, "table_square_mm": TABLE_SQUARE_M * 1000,
-             "table_board_origin_m": list(TABLE_BOARD_ORIGIN_M)}
+             "table_board_origin_m": list(views.table_origin_m)}
     (out_dir / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
     return truth

@@ -40,6 +40,54 @@ class Calibration(BaseModel):
         return cls.model_validate_json(Path(path).read_text())
 
 
+class CameraSet(BaseModel):
+    """Several calibrated cameras of one rig by name, in one file (`dlo calibrate --camera NAME` adds one)."""
+
+    cameras: dict[str, Calibration] = Field(default_factory=dict, description="calibration of each camera, by name")
+
+    def save(self, path: Path) -> None:
+        Path(path).write_text(self.model_dump_json(indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: Path) -> "CameraSet":
+        return cls.model_validate_json(Path(path).read_text())
+
+    def with_camera(self, name: str, calib: Calibration) -> "CameraSet":
+        return CameraSet(cameras={**self.cameras, name: calib})
+
+
+def load_calibration(path: Path, camera: str | None = None) -> Calibration:
+    """One camera's calibration from a calib.json: a single camera's file, or the camera named `camera` of a
+    file of several (`camera` may be left out when it holds one)."""
+    text = Path(path).read_text()
+    if '"cameras"' not in text:
+        calib = Calibration.model_validate_json(text)
+        if camera is not None:
+            raise ValueError(f"{path} holds one camera's calibration, without names; --camera {camera} is not in it")
+        return calib
+    cams = CameraSet.model_validate_json(text).cameras
+    if camera is None and len(cams) == 1:
+        return next(iter(cams.values()))
+    if camera not in cams:
+        raise ValueError(f"{path} holds cameras {sorted(cams)}; say which with --camera" if camera is None else
+                         f"no camera {camera!r} in {path} (it holds {sorted(cams)})")
+    return cams[camera]
+
+
+def save_camera(path: Path, name: str, calib: Calibration) -> CameraSet:
+    """Add (or replace) camera `name` in the file of several cameras at `path` (made if missing)."""
+    path = Path(path)
+    current = CameraSet()
+    if path.exists():
+        text = path.read_text()
+        if '"cameras"' not in text:
+            raise ValueError(f"{path} holds one camera's calibration without a name; write the named ones to another file")
+        current = CameraSet.model_validate_json(text)
+    cams = current.with_camera(name, calib)
+    cams.save(path)
+    return cams
+
+
 def board_points(inner_corners: tuple[int, int], square_m: float) -> np.ndarray:
     """Chessboard inner corners (cols·rows, 3) in the board's frame (z = 0), row by row, m."""
     cols, rows = inner_corners

@@ -17,6 +17,8 @@ import numpy as np
 from tqdm import tqdm
 
 from services.vision.frames import decode_frame
+from services.vision.fusion import fuse_views
+from services.vision.render import CameraSetup
 from services.vision.pipeline import VisionConfig, VisionPipeline
 from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 
@@ -28,15 +30,21 @@ def _kind(reason: str) -> str:
 
 def run_check(task: str = "2d", dlo: str = "test", dlo_seed: int | None = None, frames: int = 50, seed: int = 0,
               camera: TwinCameraConfig | None = None, vision: VisionConfig | None = None,
-              progress: bool = True) -> dict:
+              progress: bool = True, cameras: int = 1) -> dict:
+    """`cameras` 2 (3D): the front camera and CameraSetup.side_for_task's, each with its own pipeline, fused
+    (services/vision/fusion.py)."""
     from services.robot_io.motion import RandomMotion
     from services.robot_io.twin import TwinConfig, TwinRobot, resolve_one
 
     robot = TwinRobot(TwinConfig(task=task, dlo=resolve_one(dlo, dlo_seed)))
     robot.connect()
     try:
-        cam = TwinCamera(robot, camera or TwinCameraConfig(seed=seed))
-        pipe = VisionPipeline(vision or VisionConfig(task=task, features=robot.config.features))
+        camera = camera or TwinCameraConfig(seed=seed)
+        if cameras > 1:
+            camera = camera.model_copy(update={"extra_cameras": [CameraSetup.side_for_task(task)][: cameras - 1]})
+        cam = TwinCamera(robot, camera)
+        pipes = [VisionPipeline(vision or VisionConfig(task=task, features=robot.config.features))
+                 for _ in range(cameras)]
         motion = RandomMotion(robot.task, robot.config.dlo.length_m, np.random.default_rng(seed))
         errors, predicted, reasons, predicted_why = [], [], Counter(), Counter()
         render_ms, codec_ms, core_ms = [], [], []
@@ -45,12 +53,13 @@ def run_check(task: str = "2d", dlo: str = "test", dlo_seed: int | None = None, 
             if robot.send_action(motion.next(before.ends_pos, before.ends_quat), 0.1).clipped:
                 motion.reject()
             t0 = time.perf_counter()
-            frame = cam.render()
+            views = cam.render_views(cameras)
             t1 = time.perf_counter()
-            decoded = decode_frame(cam.frame_message(seq=k, step=k, frame=frame))
+            decoded = [decode_frame(cam.frame_message(seq=k, step=k, frame=f)) for f in views]
             t2 = time.perf_counter()
             state = robot.get_state()
-            result = pipe.process(decoded, ends=state.ends_pos)
+            results = [p.process(f, ends=state.ends_pos) for p, f in zip(pipes, decoded)]
+            result = results[0] if cameras == 1 else fuse_views(results)
             render_ms.append((t1 - t0) * 1e3)
             codec_ms.append((t2 - t1) * 1e3)
             core_ms.append(sum(result.ms.values()))
@@ -67,7 +76,7 @@ def run_check(task: str = "2d", dlo: str = "test", dlo_seed: int | None = None, 
     flags = np.concatenate(predicted) if predicted else np.zeros(0, bool)
     pred_mm = err_mm[flags] if flags.any() else np.array([np.nan])
     return {
-        "task": task, "dlo": robot.config.dlo.name, "diameter_mm": round(robot.config.dlo.diameter_m * 1e3, 1),
+        "task": task, "cameras": cameras, "dlo": robot.config.dlo.name, "diameter_mm": round(robot.config.dlo.diameter_m * 1e3, 1),
         "frames": frames, "valid_frames": len(errors),
         "mean_error_mm": round(float(np.mean(err_mm)), 3), "p95_error_mm": round(float(np.percentile(err_mm, 95)), 3),
         "max_error_mm": round(float(np.max(err_mm)), 3),

@@ -50,9 +50,11 @@ def _ends(text: str | None) -> np.ndarray | None:
               help="device/file sources: frames per second to process.")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON with VisionConfig fields (detector colours, tracker margins); flags win.")
+@click.option("--camera", "camera_name", default=None,
+              help="which camera of a --calib file of several (from `dlo calibrate --camera NAME`) this one is.")
 @bus_options
 @click.pass_context
-def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, config_path, bus_config):
+def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, config_path, camera_name, bus_config):
     """Feature positions from camera frames: detect the coloured markers (HSV segmentation, morphology,
     contours, sub-pixel moments), order them from grasped end 0 and keep that order from frame to frame,
     back-project them to the world (table plane in 2D, depth image in 3D) and publish them on
@@ -69,7 +71,7 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
     if ctx.invoked_subcommand is not None:
         return
     from services.bus.lifecycle import setup_logging
-    from services.vision.calibration import Calibration
+    from services.vision.calibration import load_calibration
     from services.vision.pipeline import VisionConfig
     from services.vision.service import run
     from services.vision.sources import parse_source
@@ -85,7 +87,7 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
         data["marker_radius_m"] = marker_radius_mm / 1000
     config = VisionConfig.model_validate(data)
     try:
-        run(spec, bus_config, config, Calibration.load(calib) if calib else None, _ends(ends), fps)
+        run(spec, bus_config, config, load_calibration(calib, camera_name) if calib else None, _ends(ends), fps)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
 
@@ -96,20 +98,27 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
 @click.option("--dlo-seed", type=int, default=None, help="a random object drawn with this seed instead")
 @click.option("--frames", type=click.IntRange(1, 100_000), default=50, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="motion, lighting and noise draws")
+@click.option("--cameras", type=click.IntRange(1, 2), default=1, show_default=True,
+              help="3d: 2 adds a second RGB-D view from above (CameraSetup.side_for_task), fused with the front one.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def check(task, dlo_name, dlo_seed, frames, seed, quiet):
+def check(task, dlo_name, dlo_seed, frames, seed, cameras, quiet):
     """Render random shapes of the twin, run the detector on every frame (through the bus encoding) and
-    print one JSON line: frames, valid_frames, mean/p95/max error (mm) against the ground truth,
-    ms_per_frame (detection + back-projection + ordering), render and codec ms, invalid reasons.
+    print one JSON line: frames, valid_frames (frames that give every feature), mean/p95/max error (mm)
+    against the ground truth (predicted features included), predicted features (hidden, cut, merged or out
+    of view) and their error, ms_per_frame (detection + back-projection + ordering/tracking, summed over the
+    views), render and codec ms, invalid reasons.
 
     \b
     Example:
       dlo vision check --task 3d --dlo-seed 4 --frames 100
+      dlo vision check --task 3d --dlo-seed 9 --cameras 2
     """
     from services.vision.check import run_check
 
     try:
-        result = run_check(task, dlo_name, dlo_seed, frames, seed, progress=not quiet)
+        if cameras > 1 and task != "3d":
+            raise ValueError("--cameras 2 is for --task 3d")
+        result = run_check(task, dlo_name, dlo_seed, frames, seed, progress=not quiet, cameras=cameras)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
     click.echo(json.dumps(result))
@@ -144,9 +153,14 @@ def _board(text: str) -> tuple[int, int]:
 @click.option("--ideal-lens", is_flag=True, help="fit no distortion (a rendered or well-corrected camera)")
 @click.option("--render-views", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="write rendered chessboard views of the twin's camera to this folder and exit (to try it out).")
+@click.option("--twin-camera", type=click.Choice(["top", "front", "side"]), default="top", show_default=True,
+              help="with --render-views: which of the twin's cameras (top: 2D; front and side: the two 3D views).")
+@click.option("--camera", "camera_name", default=None,
+              help="store the result as camera NAME in --out, beside the cameras already there (several cameras, "
+                   "one file; `dlo vision --calib FILE --camera NAME` picks one). Default: a file of one camera.")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=Path("calib.json"), show_default=True)
 def calibrate(images, board, square_mm, pose_image, pose_square_mm, board_origin, board_yaw_deg, pose_points, plane_z_mm,
-              ideal_lens, render_views, out):
+              ideal_lens, render_views, twin_camera, camera_name, out):
     """Camera intrinsics from chessboard views (cv2.calibrateCamera) and the camera pose in the table frame
     from known points on the table (cv2.solvePnP), written to calib.json for `dlo vision --calib`.
 
@@ -155,18 +169,33 @@ def calibrate(images, board, square_mm, pose_image, pose_square_mm, board_origin
       dlo calibrate --render-views calib-views
       dlo calibrate --images 'calib-views/view-*.png' --board 9x6 --square-mm 40 --ideal-lens \\
           --pose-image calib-views/table.png --pose-square-mm 100 --board-origin=-0.4,-0.25,0 --plane-z-mm 4
+
+    \b
+    Several cameras, one file (the twin's two 3D views):
+      dlo calibrate --render-views side-views --twin-camera side
+      dlo calibrate --images 'side-views/view-*.png' --ideal-lens --pose-image side-views/table.png \\
+          --pose-square-mm 100 --board-origin=-0.4,0.1,0 --camera side --out rig.json
+      (the same for front), then: dlo vision --task 3d --calib rig.json --camera side ...
     """
     import cv2
 
     from services.vision.calibration import (Calibration, board_on_table, calibrate_intrinsics, load_points_file,
-                                             pose_from_board, pose_from_points)
+                                             pose_from_board, pose_from_points, save_camera)
     from services.vision.sources import image_files
 
     if render_views is not None:
-        from services.vision.calib_views import render_calibration_views, write_views
+        from services.vision.calib_views import (TABLE_BOARD_ORIGIN_3D_M, TABLE_BOARD_ORIGIN_M,
+                                                 render_calibration_views, write_views)
 
-        truth = write_views(render_calibration_views(), render_views)
-        click.echo(f"wrote {render_views}/view-*.png, table.png and truth.json (K = {np.round(truth['K'], 2).tolist()})")
+        from services.vision.render import CameraSetup
+
+        setup = {"top": lambda: CameraSetup.for_task("2d", noise_std=1.0),
+                 "front": lambda: CameraSetup.for_task("3d", noise_std=1.0, depth=False),
+                 "side": lambda: CameraSetup.side_for_task("3d", noise_std=1.0, depth=False)}[twin_camera]()
+        origin = TABLE_BOARD_ORIGIN_M if twin_camera == "top" else TABLE_BOARD_ORIGIN_3D_M
+        truth = write_views(render_calibration_views(setup=setup, table_origin_m=origin), render_views)
+        click.echo(f"wrote {render_views}/view-*.png, table.png (board origin {','.join(f'{v:g}' for v in origin)}) "
+                   f"and truth.json (K = {np.round(truth['K'], 2).tolist()})")
         return
     if images is None or (pose_image is None) == (pose_points is None):
         raise click.UsageError("give --images and one of --pose-image / --pose-points (or --render-views DIR)")
@@ -191,8 +220,15 @@ def calibrate(images, board, square_mm, pose_image, pose_square_mm, board_origin
     h, w = views[0].shape[:2]
     calib = Calibration(width=w, height=h, K=K.tolist(), distortion=dist.tolist(), world_from_camera=pose.tolist(),
                         plane_z_m=plane_z_mm / 1000, intrinsics_rms_px=rms, pose_rms_px=pose_rms, views_used=used)
-    calib.save(out)
-    click.echo(json.dumps({"out": str(out), "views_used": used, "of": len(views), "intrinsics_rms_px": round(rms, 3),
+    if camera_name:
+        try:
+            cameras = sorted(save_camera(out, camera_name, calib).cameras)
+        except ValueError as e:
+            raise click.ClickException(str(e)) from None
+    else:
+        calib.save(out)
+        cameras = None
+    click.echo(json.dumps({"out": str(out), **({"camera": camera_name, "cameras": cameras} if cameras else {}), "views_used": used, "of": len(views), "intrinsics_rms_px": round(rms, 3),
                            "pose_rms_px": round(pose_rms, 3), "fx": round(K[0, 0], 2), "fy": round(K[1, 1], 2),
                            "cx": round(K[0, 2], 2), "cy": round(K[1, 2], 2),
                            "camera_position_m": np.round(pose[:3, 3], 4).tolist()}))

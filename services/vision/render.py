@@ -51,6 +51,17 @@ class CameraSetup(BaseModel):
             values = {}
         return cls(**{**values, **overrides})
 
+    @classmethod
+    def side_for_task(cls, task: str, **overrides) -> "CameraSetup":
+        """A second view for 3D: an RGB-D camera above the front one and a little to the right, looking down
+        at the hanging object about 40 degrees steeper, so markers that line up along the front camera's rays
+        (the object swinging toward it) stand apart in this one."""
+        if task != "3d":
+            raise ValueError(f"a second camera view is for the 3d task, not {task}")
+        values = dict(eye_m=(0.35, -0.95, 1.85), target_m=(0.0, 0.0, 0.8), up=(0.0, 0.0, 1.0),
+                      vertical_fov_deg=48.0, depth=True)
+        return cls(**{**values, **overrides})
+
     def model(self) -> CameraModel:
         K = intrinsics_from_fov(self.width, self.height, self.vertical_fov_deg)
         # Measured: TinyRenderer images sit half a pixel right of and half a pixel above an ideal

@@ -27,6 +27,9 @@ from services.vision.render import CABLE_RGBA, Backdrop, CameraSetup, Grippers, 
 
 class TwinCameraConfig(BaseModel):
     camera: CameraSetup | None = Field(None, description="None: the task's default camera (CameraSetup.for_task)")
+    extra_cameras: list[CameraSetup] = Field(default_factory=list, max_length=3,
+                                             description="more views of the same scene (render_views), e.g. "
+                                                         "CameraSetup.side_for_task('3d')")
     marker_radius_m: float | None = Field(None, gt=0, description="None: 11 mm, or 4 mm more than the object's radius")
     encoding: Literal["jpeg", "png"] = Field("jpeg", description="colour image compression on the bus")
     jpeg_quality: int = Field(90, ge=10, le=100)
@@ -54,9 +57,12 @@ class TwinCamera:
         self.marker_radius_m = self.config.marker_radius_m or marker_radius_for(robot.config.dlo.diameter_m)
         self.rng = np.random.default_rng(self.config.seed)
         planes = [table_plane(3.0, 0.0)] + ([wall_plane()] if robot.task.l == 3 else [])
-        self.backdrop = Backdrop(self.setup.model(), planes)
+        self.setups = [self.setup, *self.config.extra_cameras]
+        self.backdrops = [Backdrop(setup.model(), planes) for setup in self.setups]
+        self.backdrop = self.backdrops[0]
         self._dressed_chain = None
         self.renderer: Renderer | None = None
+        self.renderers: list[Renderer] = []
 
     def _dress(self) -> None:
         robot, c = self.robot, self.robot.client
@@ -73,11 +79,16 @@ class TwinCamera:
         self.markers = Markers(c, len(robot.feature_s_m), self.marker_radius_m)
         self.grippers = Grippers(c, robot.config.dlo.diameter_m / 2)
         if self.renderer is None or self.renderer.client != c:
-            self.renderer = Renderer(c, self.setup, self.backdrop)
+            self.renderers = [Renderer(c, setup, backdrop) for setup, backdrop in zip(self.setups, self.backdrops)]
+            self.renderer = self.renderers[0]
         self._dressed_chain = chain
 
     def render(self) -> Frame:
         """A frame of the twin as it is now, with the camera it was taken with."""
+        return self.render_views(1)[0]
+
+    def render_views(self, count: int | None = None) -> list[Frame]:
+        """A frame of each camera (the first `count`), all of the same instant."""
         self._dress()
         robot = self.robot
         features = robot.observe().features  # (m, 3)
@@ -85,10 +96,14 @@ class TwinCamera:
         state = robot.get_state()
         self.grippers.place(state.ends_pos, state.ends_quat)
         captured_ns = time.time_ns()  # the twin's shutter: the state drawn is the state now
-        img = self.renderer.render(self.rng)
         plane = float(np.mean(features[:, 2])) if robot.task.l == 2 else None
-        return Frame(bgr=img.bgr, camera=self.renderer.camera, depth_m=img.depth_m, plane_z_m=plane,
-                     marker_radius_m=self.marker_radius_m, sim_time_s=state.sim_time_s, capture_ns=captured_ns)
+        frames = []
+        for renderer in self.renderers[:count]:
+            img = renderer.render(self.rng)
+            frames.append(Frame(bgr=img.bgr, camera=renderer.camera, depth_m=img.depth_m, plane_z_m=plane,
+                                marker_radius_m=self.marker_radius_m, sim_time_s=state.sim_time_s,
+                                capture_ns=captured_ns))
+        return frames
 
     def frame_message(self, seq: int, step: int | None = None, frame: Frame | None = None) -> CameraFrame:
         frame = frame or self.render()
