@@ -100,6 +100,8 @@ def parameter_options(func):
 @click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
               help="What the controller sees: the twin's ground truth, or the twin's camera through dlo vision's "
                    "pipeline (in process; through occlusion its features are partly predicted). Scored on the truth.")
+@click.option("--cameras", type=click.IntRange(1, 2), default=None,
+              help="--features vision, 3d: 2 adds a second RGB-D view from above, fused with the front one [1].")
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="RBFN checkpoint (default: the shipped model of the task).")
 @click.option("--start-phase/--no-start-phase", default=None,
@@ -117,6 +119,7 @@ def parameter_options(func):
                    "recorded parameters: `rerun_command` in every summary re-runs it so); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, features_source,
+                 cameras,
                  model_path, start_phase,
                  crossing, approach, recovery, config_path, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
@@ -156,6 +159,10 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     fields.pop("task", None), fields.pop("method", None)
     if features_source == "vision":
         fields["features"] = "vision"
+    if cameras is not None:
+        if features_source != "vision" or (cameras > 1 and task != "3d"):
+            raise click.BadParameter("--cameras is for --features vision (2: --task 3d only)", param_hint="--cameras")
+        fields["vision"] = merged(fields.get("vision") or {}, {"cameras": cameras})
     if model_path is not None:
         fields["model_path"] = model_path
     try:

@@ -12,6 +12,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from services.vision.frames import decode_frame
+from services.vision.fusion import fuse_views
+from services.vision.render import CameraSetup
 from services.vision.pipeline import Result, VisionConfig, VisionPipeline
 from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 
@@ -19,6 +21,8 @@ from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 class VisionLoopConfig(BaseModel):
     camera: TwinCameraConfig = Field(default_factory=TwinCameraConfig, description="the twin's camera")
     vision: VisionConfig | None = Field(None, description="the pipeline's config; None: the task's defaults")
+    cameras: int = Field(1, ge=1, le=2, description="3d: 2 adds the view from above (CameraSetup.side_for_task), "
+                                                    "each view its own pipeline, fused")
     bus_encoding: bool = Field(True, description="send each frame through the CameraFrame encoding and back, as "
                                                  "on the bus (False: the rendered images as they are)")
 
@@ -40,18 +44,24 @@ def predicted_motion(jacobian: np.ndarray | None, targets: list[int], m: int, l:
 
 class VisionLoop:
     def __init__(self, robot, config: VisionLoopConfig | None = None):
-        self.config = config or VisionLoopConfig()
-        self.camera = TwinCamera(robot, self.config.camera)
-        vision = self.config.vision or VisionConfig(task=robot.task.name, features=len(robot.feature_s_m))
-        self.pipeline = VisionPipeline(vision)
+        self.config = cfg = config or VisionLoopConfig()
+        camera = cfg.camera
+        if cfg.cameras > 1:
+            camera = camera.model_copy(update={"extra_cameras": [CameraSetup.side_for_task(robot.task.name)]})
+        self.camera = TwinCamera(robot, camera)
+        vision = cfg.vision or VisionConfig(task=robot.task.name, features=len(robot.feature_s_m))
+        self.pipelines = [VisionPipeline(vision) for _ in range(cfg.cameras)]
         self.frames = self.valid = self.with_predicted = 0
 
     def look(self, state, motion_m: np.ndarray | None = None) -> Result:
         """The features of the twin's current state as vision sees them; `state`: its get_state()."""
-        frame = self.camera.render()
-        if self.config.bus_encoding:
-            frame = decode_frame(self.camera.frame_message(seq=self.frames, frame=frame))
-        result = self.pipeline.process(frame, ends=np.asarray(state.ends_pos, float), motion_m=motion_m)
+        ends = np.asarray(state.ends_pos, float)
+        results = []
+        for pipeline, frame in zip(self.pipelines, self.camera.render_views(len(self.pipelines))):
+            if self.config.bus_encoding:
+                frame = decode_frame(self.camera.frame_message(seq=self.frames, frame=frame))
+            results.append(pipeline.process(frame, ends=ends, motion_m=motion_m))
+        result = results[0] if len(results) == 1 else fuse_views(results)
         self.frames += 1
         self.valid += result.valid
         self.with_predicted += bool(result.valid and result.predicted.any())
