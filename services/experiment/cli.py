@@ -86,7 +86,8 @@ def parameter_options(func):
 @click.option("--goals", "goals_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
               help="Goals file from `dlo goals make` (it names the object).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Directory for cases.jsonl, summary.json, table.md, errors.png.")
+              help="Directory for cases.jsonl, summary.json, table.md, errors.png (while it runs: cases.partial.jsonl, "
+                   "each case as it ends).")
 @click.option("--cases", "cases_text", default=None, help="Subset: N (the first N), a-b, or i,j,k. Default: all.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
 @ray_option
@@ -176,8 +177,13 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     started = time.perf_counter()
     with tqdm(total=len(indices), unit="case", desc=f"{task} {method}", disable=quiet) as bar:
         done = {"ok": 0}
+        out_dir.mkdir(parents=True, exist_ok=True)
+        finished = out_dir / "cases.partial.jsonl"  # each case as it ends: an interrupted run keeps what finished
+        finished.write_text("")
 
         def on_case(case):
+            with open(finished, "a") as f:
+                f.write(json.dumps(case) + "\n")
             done["ok"] += bool(case["success"])
             bar.update(1)
             bar.set_postfix(success=f"{done['ok']}/{bar.n}")
@@ -210,6 +216,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
                         rerun_command=rerun_command(task, method, goals_path, cases_text, sequence, via_bus, out_dir),
                         parameters=json.loads(cfg.model_dump_json()))
     write_outputs(out_dir, cases, summary)
+    finished.unlink(missing_ok=True)
     err, t = summary["avg_task_error_cm"], summary["avg_task_time_s"]
     click.echo(f"{out_dir}: {summary['successes']}/{summary['cases']} succeeded, average task error "
                f"{'-' if err is None else format(err, '.3f')} cm, average task time "
