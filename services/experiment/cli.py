@@ -94,7 +94,8 @@ def parameter_options(func):
 @click.option("--goals", "goals_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
               help="Goals file from `dlo goals make` (it names the object).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Directory for cases.jsonl, summary.json, table.md, errors.png.")
+              help="Directory for cases.jsonl, summary.json, table.md, errors.png (while it runs: cases.partial.jsonl, "
+                   "each case as it ends).")
 @click.option("--cases", "cases_text", default=None, help="Subset: N (the first N), a-b, or i,j,k. Default: all.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
 @ray_option
@@ -105,6 +106,11 @@ def parameter_options(func):
 @click.option("--via-bus", is_flag=True,
               help="Run through the real services on sim clock (router, robot-io, estimator, controller), one case "
                    "after the other; ours and ours-offline only.")
+@click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
+              help="What the controller sees: the twin's ground truth, or the twin's camera through dlo vision's "
+                   "pipeline (in process; through occlusion its features are partly predicted). Scored on the truth.")
+@click.option("--cameras", type=click.IntRange(1, 2), default=None,
+              help="--features vision, 3d: 2 adds a second RGB-D view from above, fused with the front one [1].")
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="The method's learned model: RBFN checkpoint (ours, ours-offline), biLSTM forward model "
                    "(fkm-mpc, `dlo train-fkm`), SAC policy (sac, `dlo train-sac`). Default: the shipped one of the task.")
@@ -122,7 +128,9 @@ def parameter_options(func):
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...), or a run's summary.json (its "
                    "recorded parameters: `rerun_command` in every summary re-runs it so); the flags win.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, model_path, start_phase,
+def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, features_source,
+                 cameras,
+                 model_path, start_phase,
                  crossing, approach, recovery, config_path, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
     the object) for 30 s of sim time at 10 Hz, and score it the paper's way (success: final task error under 5 cm; averages over the successful cases).
@@ -139,6 +147,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/seq --sequence
       dlo eval --task 3d --method fkm-mpc --goals results/goals-3d.json --out /tmp/mpc --cases 5 --mpc-samples 64
+      dlo eval --task 3d --method ours --goals results/goals-3d.json --out /tmp/vis --cases 4 --features vision
       dlo report results/control-*      # one table of every run
     """
     from tqdm import tqdm
@@ -159,6 +168,12 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     _set(over, "controller.stuck.enabled", recovery)
     fields = merged(base, over)
     fields.pop("task", None), fields.pop("method", None)
+    if features_source == "vision":
+        fields["features"] = "vision"
+    if cameras is not None:
+        if features_source != "vision" or (cameras > 1 and task != "3d"):
+            raise click.BadParameter("--cameras is for --features vision (2: --task 3d only)", param_hint="--cameras")
+        fields["vision"] = merged(fields.get("vision") or {}, {"cameras": cameras})
     if model_path is not None:
         fields["model_path"] = model_path
     try:
@@ -172,13 +187,21 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     started = time.perf_counter()
     with tqdm(total=len(indices), unit="case", desc=f"{task} {method}", disable=quiet) as bar:
         done = {"ok": 0}
+        out_dir.mkdir(parents=True, exist_ok=True)
+        finished = out_dir / "cases.partial.jsonl"  # each case as it ends: an interrupted run keeps what finished
+        finished.write_text("")
 
         def on_case(case):
+            with open(finished, "a") as f:
+                f.write(json.dumps(case) + "\n")
             done["ok"] += bool(case["success"])
             bar.update(1)
             bar.set_postfix(success=f"{done['ok']}/{bar.n}")
 
         try:
+            if via_bus and features_source == "vision":
+                raise click.BadParameter("--features vision runs in process; --via-bus takes the controller's own "
+                                         "--features", param_hint="--features")
             if sequence and via_bus:
                 raise click.BadParameter("--sequence runs in process; --via-bus is not for it", param_hint="--sequence")
             if ray_address and (sequence or via_bus):
@@ -203,6 +226,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
                         rerun_command=rerun_command(task, method, goals_path, cases_text, sequence, via_bus, out_dir),
                         parameters=json.loads(cfg.model_dump_json()))
     write_outputs(out_dir, cases, summary)
+    finished.unlink(missing_ok=True)
     err, t = summary["avg_task_error_cm"], summary["avg_task_time_s"]
     click.echo(f"{out_dir}: {summary['successes']}/{summary['cases']} succeeded, average task error "
                f"{'-' if err is None else format(err, '.3f')} cm, average task time "
