@@ -3,14 +3,13 @@ a marker hidden by the object itself, by a gripper, merged with its neighbour an
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pybullet as pb
 import pytest
 
 from services.vision.check import run_check
 from services.vision.frames import Frame, decode_frame
-from services.vision.occlusion import (MERGED, PARTIAL, WHOLE, Observations, assign_blobs, clamp_to_ball, fill_hidden,
+from services.vision.occlusion import (PARTIAL, WHOLE, Observations, assign_blobs, clamp_to_ball, fill_hidden,
                                        limit_links, track_through_occlusion)
 from services.vision.pipeline import VisionConfig, VisionPipeline
 from services.vision.twin_camera import TwinCamera

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
 import pytest
 
 from services.robot_io.twin import TwinConfig, TwinRobot, resolve_one
 from services.vision.check import run_check
-from services.vision.frames import decode_frame
 from services.vision.pipeline import VisionConfig, VisionPipeline
 from services.vision.twin_camera import TwinCamera
 
