@@ -45,7 +45,10 @@ def test_vision_service_publishes_ordered_features_and_answers_bad_frames(router
                 state_pub.put(state)
                 frame_pub.put(frame)
 
-            got = answer_to(bus, out, publish, lambda f, k=step: f.step == k)
+            # until the service's state subscription is live, a frame is answered "waiting for the position
+            # of grasped end 0": a correct answer, but not the one this step is about
+            got = answer_to(bus, out, publish,
+                            lambda f, k=step: f.step == k and not (f.reason or "").startswith("waiting for the position"))
             assert got.source == "vision" and got.valid, got.reason
             assert np.abs(np.array(got.positions) - s.features).max() < 0.003
             assert len(got.confidence) == 8 and got.predicted == [False] * 8
