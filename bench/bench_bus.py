@@ -13,7 +13,7 @@ codec - raw is what validating every message costs.
 
 Target: the layer adds at most 20 % (median ratio typed / raw <= 1.20).
 
-    .venv/bin/python bench/bench_bus.py [--trials 2000] [--strict]
+    .venv/bin/python bench/bench_bus.py [--trials 2000]
 """
 
 from __future__ import annotations
@@ -188,7 +188,6 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=2000, help="round trips per case and way")
     parser.add_argument("--rounds", type=int, default=10, help="interleaved rounds")
-    parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     parser.add_argument("--serve", metavar="ENDPOINT", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.serve:
@@ -222,7 +221,7 @@ def main() -> int:
               f"the layer's own plumbing; validation costs {med['codec'] - med['raw']:.0f} us of the round trip")
     print(f"query: JacobianRequest {len(example(JacobianRequest).to_json_bytes())} bytes, reply {REPLY_BYTES} bytes; "
           f"ping: EndEffectorState {len(example(EndEffectorState).to_json_bytes())} bytes")
-    return 1 if args.strict and not all_met else 0
+    return 0 if all_met else 1
 
 
 if __name__ == "__main__":

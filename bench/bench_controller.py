@@ -1,24 +1,32 @@
-"""The control loop on wall clock, through the bus, with the twin: tick timing and reaction latency.
+"""The control loop on wall clock, through the bus, with the twin: reaction latency and tick jitter, against a
+raw Zenoh chain of the same shape measured in the same run.
 
 Processes: a router, `dlo robot-io --clock wall` (the twin, 10 Hz drift-free), `dlo estimator`,
-`dlo controller --clock wall`, an echo server for the raw reference, and this observer. The controller
-runs one goal (from `dlo goals make`) for the whole run (--stop-when budget), so every tick acts.
+`dlo controller --clock wall` (one goal of `dlo goals make` for the whole run, --stop-when budget, so every
+tick acts), the raw chain, and this observer. With --realtime (the default) the loop processes and the raw
+chain's get the same real-time scheduling (services/realtime.py), as `dlo up --realtime` gives the stack.
 
-  tick period:   interval between consecutive velocity commands as they arrive here (p50, p99 and the
-                 jitter |period - 100 ms|), and the controller's own tick_period_s
-  latency:       newest robot state arriving here -> the command it produced arriving here; includes the
-                 controller's Jacobian query to the estimator (one round trip) and two bus hops.
-                 Target p99 <= 5 ms.
-  raw reference: raw Zenoh get() to a raw queryable in another process with a reply of the Jacobian
-                 reply's size, sampled at 20 Hz during the same run.
+  latency:   robot_io puts a state -> the controller puts the command computed from it (its state_seq), by
+             the messages' stamp_ns (one host, one clock): the hop to the controller, its Jacobian query to
+             the estimator and back, and its work. (The same measured on arrival at this observer is printed
+             too; on 2 shared cores the observer often sees the state late, so it is not the figure of record.)
+  jitter:    |interval between consecutive commands' stamps - 100 ms|.
+  raw chain: the same hops with no work, in processes of their own: a raw robot publishes a payload of a
+             state's size 50 ms after each real state (so the two chains interleave), a raw controller gets
+             it, queries a raw estimator answering a reply of a Jacobian reply's size, and publishes a
+             payload of a command's size.
 
-    .venv/bin/python bench/bench_controller.py [--ticks 600] [--strict]
+Targets (issue 17): latency p99 <= 2 ms, jitter p99 <= 1 ms, latency p99 <= 1.5 x the raw chain's. Exit 1 when
+one is missed (each miss is printed as a MISSES line).
+
+    .venv/bin/python bench/bench_controller.py [--ticks 600] [--no-realtime]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -32,49 +40,104 @@ from common import percentile, router, spawn, stop, verdict
 from schemas import keys
 from schemas.messages import ControllerStatus, VelocityCommand
 from services.bus import Bus, BusConfig
+from services.realtime import Realtime, enter_realtime, keep_off_loop_cores
 
 RIG = "sim"
-TARGET_P99_S = 0.005
-RAW_KEY = "dlo/bench/raw/jacobian"
+TARGET_LATENCY_P99_S = 0.002
+TARGET_JITTER_P99_S = 0.001
+TARGET_RATIO_P99 = 1.5
+RAW = "dlo/bench/raw"
+RAW_STATE, RAW_JACOBIAN, RAW_COMMAND = f"{RAW}/state", f"{RAW}/jacobian", f"{RAW}/command"
+STATE_BYTES, REPLY_BYTES, COMMAND_BYTES = 700, 1300, 260  # a 2D EndEffectorState, JacobianReply, VelocityCommand
 
 
-def serve_echo(endpoint: str, reply_bytes: int) -> None:
-    """The raw reference server: a raw queryable answering `reply_bytes` bytes, until SIGTERM."""
+def raw_session(endpoint: str, realtime: bool, role: str):
+    if realtime:
+        enter_realtime(role, Realtime())
+    return zenoh.open(BusConfig(connect=[endpoint]).zenoh_config())
+
+
+def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
+    """One process of the raw chain, until SIGTERM. robot: a state-sized payload 50 ms after each real state;
+    estimator: a queryable; controller: state -> query -> command, the handoff to the main thread as ours."""
+    import queue
     import signal
 
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    payload = b"x" * reply_bytes
-    with zenoh.open(BusConfig(connect=[endpoint]).zenoh_config()) as session:
-        def on_query(query: zenoh.Query) -> None:
-            with query:
-                query.reply(RAW_KEY, payload)
+    with raw_session(endpoint, realtime, {"robot": "robot_io"}.get(role, role)) as session:
+        declared = []
+        if role == "estimator":
+            payload = b"x" * REPLY_BYTES
 
-        q = session.declare_queryable(RAW_KEY, on_query)
-        token = session.liveliness().declare_token("dlo/bench/alive/echo")
+            def on_query(query: zenoh.Query) -> None:
+                with query:
+                    query.reply(RAW_JACOBIAN, payload)
+
+            declared.append(session.declare_queryable(RAW_JACOBIAN, on_query))
+        elif role == "robot":
+            pub, payload = session.declare_publisher(RAW_STATE), b"x" * STATE_BYTES
+            arrivals: queue.SimpleQueue = queue.SimpleQueue()
+            declared += [pub, session.declare_subscriber(keys.ROBOT_STATE.on(RIG),
+                                                          lambda _s: arrivals.put(time.monotonic()))]
+
+            def publish_after_states():
+                count = 0
+                while not done.is_set():
+                    try:
+                        t = arrivals.get(timeout=0.5)
+                    except queue.Empty:
+                        continue
+                    time.sleep(max(0.0, t + 0.05 - time.monotonic()))
+                    count += 1
+                    pub.put(count.to_bytes(8, "little") + time.time_ns().to_bytes(8, "little") + payload[16:])
+
+            threading.Thread(target=publish_after_states, daemon=True).start()
+        elif role == "controller":
+            pub, payload = session.declare_publisher(RAW_COMMAND), b"x" * COMMAND_BYTES
+            states: queue.SimpleQueue = queue.SimpleQueue()
+            declared += [pub, session.declare_subscriber(RAW_STATE, lambda s: states.put(s.payload.to_bytes()))]
+
+            def tick():
+                while not done.is_set():
+                    try:
+                        state = states.get(timeout=0.5)
+                    except queue.Empty:
+                        continue
+                    for reply in session.get(RAW_JACOBIAN, timeout=0.05):
+                        if reply.ok is not None:
+                            # which state it answers and when that was put, as ours say, and when this is put
+                            pub.put(state[:16] + time.time_ns().to_bytes(8, "little") + payload[24:])
+                        break
+
+            threading.Thread(target=tick, daemon=True).start()
+        token = session.liveliness().declare_token(f"dlo/bench/alive/raw-{role}")
         done.wait()
         token.undeclare()
-        q.undeclare()
+        for d in declared:
+            d.undeclare()
 
 
 class Observer:
-    """Arrival times (perf_counter, s) of states and commands, and the statuses, as seen by this process."""
+    """Arrival times (perf_counter, s) with the payloads of states and commands, ours and the raw chain's,
+    and the statuses."""
 
     def __init__(self):
         self.lock = threading.Lock()
-        self.states: list[float] = []
+        self.states: list[tuple[float, bytes]] = []
         self.commands: list[tuple[float, bytes]] = []
+        self.raw_states: list[tuple[float, bytes]] = []
+        self.raw_commands: list[tuple[float, bytes]] = []
         self.statuses: list[bytes] = []
 
-    def on_state(self, sample: zenoh.Sample) -> None:
-        t = time.perf_counter()
-        with self.lock:
-            self.states.append(t)
+    def on(self, name: str):
+        target = getattr(self, name)
 
-    def on_command(self, sample: zenoh.Sample) -> None:
-        t = time.perf_counter()
-        with self.lock:
-            self.commands.append((t, sample.payload.to_bytes()))
+        def handler(sample: zenoh.Sample) -> None:
+            t = time.perf_counter()
+            with self.lock:
+                target.append((t, sample.payload.to_bytes()))
+        return handler
 
     def on_status(self, sample: zenoh.Sample) -> None:
         with self.lock:
@@ -85,22 +148,24 @@ def dlo(*args: str, endpoint: str, log: Path) -> subprocess.Popen:
     return spawn("-m", "services.cli", *args, "--connect", endpoint, stdout=open(log, "wb"), stderr=subprocess.STDOUT)
 
 
-def run(ticks: int, work: Path, model: str | None) -> dict:
+def run(ticks: int, work: Path, model: str | None, realtime: bool) -> dict:
     goals = work / "goals.json"
     made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
                            "--count", "1", "--seed", "3", "--out", str(goals)], capture_output=True, text=True)
     if made.returncode != 0:
         raise RuntimeError(f"dlo goals make failed:\n{made.stdout}{made.stderr}")
     budget_s = ticks / 10 + 10
+    rt = ["--realtime"] if realtime else []
     with router() as endpoint:
         procs = [
-            dlo("robot-io", "--backend", "twin", "--task", "2d", "--clock", "wall", "--dlo", "test", endpoint=endpoint,
-                log=work / "robot_io.log"),
-            dlo("estimator", "--task", "2d", "--state-file", str(work / "estimator.npz"), "--no-resume",
+            dlo("robot-io", "--backend", "twin", "--task", "2d", "--clock", "wall", "--dlo", "test", *rt,
+                endpoint=endpoint, log=work / "robot_io.log"),
+            dlo("estimator", "--task", "2d", "--state-file", str(work / "estimator.npz"), "--no-resume", *rt,
                 *(["--model", model] if model else []), endpoint=endpoint, log=work / "estimator.log"),
-            dlo("controller", "--task", "2d", "--clock", "wall", "--dlo", "test", "--stop-when", "budget",
+            dlo("controller", "--task", "2d", "--clock", "wall", "--dlo", "test", "--stop-when", "budget", *rt,
                 endpoint=endpoint, log=work / "controller.log"),
-            spawn(__file__, "--serve", endpoint, stdout=subprocess.DEVNULL),
+            *[spawn(__file__, "--serve", role, endpoint, *rt, stdout=subprocess.DEVNULL)
+              for role in ("estimator", "controller", "robot")],
         ]
         try:
             with zenoh.open(BusConfig(connect=[endpoint], rig=RIG).zenoh_config()) as session:
@@ -109,108 +174,111 @@ def run(ticks: int, work: Path, model: str | None) -> dict:
                     if not bus.wait_alive(name, 60.0):
                         raise RuntimeError(f"{name} did not come up (see {work}/{name}.log)")
                 obs = Observer()
-                subs = [session.declare_subscriber(bus.key(keys.ROBOT_STATE), obs.on_state),
-                        session.declare_subscriber(bus.key(keys.ROBOT_COMMAND), obs.on_command),
-                        session.declare_subscriber(bus.key(keys.CONTROLLER_STATUS), obs.on_status)]
+                subs = [session.declare_subscriber(bus.key(keys.ROBOT_STATE), obs.on("states")),
+                        session.declare_subscriber(bus.key(keys.ROBOT_COMMAND), obs.on("commands")),
+                        session.declare_subscriber(bus.key(keys.CONTROLLER_STATUS), obs.on_status),
+                        session.declare_subscriber(RAW_STATE, obs.on("raw_states")),
+                        session.declare_subscriber(RAW_COMMAND, obs.on("raw_commands"))]
                 sent = subprocess.run([sys.executable, "-m", "services.cli", "goal", "send", str(goals), "--goal-id",
                                        "bench", "--time-budget-s", str(budget_s), "--connect", endpoint],
                                       capture_output=True, text=True)
                 if sent.returncode != 0:
                     raise RuntimeError(f"goal not accepted: {sent.stdout}{sent.stderr}")
-                raw_rtt: list[float] = []
-                stop_raw = threading.Event()
-                reply_size = 1300  # a 2D JacobianReply of 8 targets is about this long
-
-                def sample_raw():
-                    while not stop_raw.wait(0.05):
-                        t0 = time.perf_counter()
-                        for r in session.get(RAW_KEY, timeout=1.0):
-                            if r.ok is not None and len(r.ok.payload.to_bytes()) == reply_size:
-                                raw_rtt.append(time.perf_counter() - t0)
-                            break
-
-                raw_thread = threading.Thread(target=sample_raw, daemon=True)
                 deadline = time.monotonic() + budget_s + 30
-                raw_thread.start()
                 while time.monotonic() < deadline:
                     with obs.lock:
                         acting = sum(1 for _, p in obs.commands if b'"goal_id":"bench"' in p)
                     if acting >= ticks + 1:
                         break
                     time.sleep(0.2)
-                stop_raw.set()
-                raw_thread.join(2)
                 for s in subs:
                     s.undeclare()
                 bus.undeclare_all()
         finally:
             for p in reversed(procs):
                 stop(p)
-    return summarise(obs, raw_rtt, ticks)
+    return summarise(obs, ticks)
 
 
-def summarise(obs: Observer, raw_rtt: list[float], ticks: int) -> dict:
+def reaction_latencies(states: dict[int, float], commands: list[tuple[float, int]]) -> list[float]:
+    # an observer on 2 shared cores sees a state late as often as not: the figures of record are the stamps
+    """For each command (arrival, seq of the state it was computed from), the time since that state arrived, s."""
+    return [t - states[seq] for t, seq in commands if seq in states]
+
+
+def jitter(times: list[float], period_s: float = 0.1) -> list[float]:
+    return [abs(b - a - period_s) for a, b in zip(times, times[1:])]
+
+
+def summarise(obs: Observer, ticks: int) -> dict:
     commands = [(t, VelocityCommand.model_validate_json(p)) for t, p in obs.commands]
-    acting = [(t, c) for t, c in commands if c.goal_id == "bench"]
+    acting = [(t, c) for t, c in commands if c.goal_id == "bench" and c.state_seq is not None][:ticks + 1]
     if len(acting) < ticks:
         raise RuntimeError(f"only {len(acting)} commands of the goal (wanted {ticks})")
-    acting = acting[:ticks + 1]
     times = [t for t, _ in acting]
-    periods = [b - a for a, b in zip(times, times[1:])]
-    states = sorted(obs.states)
-    latencies = []
-    i = 0
-    for t in times:
-        while i + 1 < len(states) and states[i + 1] <= t:
-            i += 1
-        if states and states[i] <= t:
-            latencies.append(t - states[i])
+    decoded = [json.loads(p) for _, p in obs.states]
+    states = {d["seq"]: t for d, (t, _) in zip(decoded, obs.states)}
+    stamps = {d["seq"]: d["stamp_ns"] for d in decoded}
+    raw_commands = [p for t, p in obs.raw_commands if times[0] <= t <= times[-1]]
+    raw_put = [(int.from_bytes(p[8:16], "little"), int.from_bytes(p[16:24], "little")) for p in raw_commands]
     statuses = [ControllerStatus.model_validate_json(p) for p in obs.statuses]
-    own_period = [s.tick_period_s for s in statuses if s.goal_id == "bench" and s.tick_period_s is not None]
-    own_latency = [s.tick_latency_s for s in statuses if s.goal_id == "bench" and s.tick_latency_s is not None]
-    holding = sum(1 for s in statuses if s.phase == "holding")
-    return {"ticks": len(periods), "periods": periods, "latencies": latencies, "raw": raw_rtt,
-            "own_period": own_period, "own_latency": own_latency, "holding": holding,
-            "nonzero": sum(1 for _, c in acting if any(v != 0 for v in c.r_dot))}
+    mine = [s for s in statuses if s.goal_id == "bench"]
+    return {"ticks": len(times) - 1,
+            "latency": [(c.stamp_ns - stamps[c.state_seq]) * 1e-9 for _, c in acting if c.state_seq in stamps],
+            "jitter": jitter([c.stamp_ns * 1e-9 for _, c in acting]),
+            "here": reaction_latencies(states, [(t, c.state_seq) for t, c in acting]), "here_jitter": jitter(times),
+            "raw_latency": [(c - s) * 1e-9 for s, c in raw_put], "raw_jitter": jitter([c * 1e-9 for _, c in raw_put]),
+            "own_latency": [s.tick_latency_s for s in mine if s.tick_latency_s is not None],
+            "holding": [s.reason for s in mine if s.phase == "holding"],
+            "nonzero": sum(1 for _, c in acting[:ticks + 1] if any(v != 0 for v in c.r_dot))}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ticks", type=int, default=600, help="control ticks to measure (10 per second)")
     parser.add_argument("--model", default=None, help="estimator checkpoint (default: the shipped model)")
-    parser.add_argument("--strict", action="store_true", help="exit 1 when the target is missed")
-    parser.add_argument("--serve", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    parser.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=True,
+                        help="run the loop processes and the raw chain with --realtime (default: yes)")
+    parser.add_argument("--serve", nargs=2, metavar=("ROLE", "ENDPOINT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.serve:
-        serve_echo(args.serve, 1300)
+        serve_raw(args.serve[0], args.serve[1], args.realtime)
         return 0
+    if args.realtime:  # this observer is outside the loop, as the recorder is under `dlo up --realtime`
+        keep_off_loop_cores(os.getpid())
     with tempfile.TemporaryDirectory(prefix="bench-controller-") as tmp:
-        r = run(args.ticks, Path(tmp), args.model)
+        r = run(args.ticks, Path(tmp), args.model, args.realtime)
     ms = lambda v: f"{v * 1000:8.2f}"  # noqa: E731
-    jitter = [abs(p - 0.1) for p in r["periods"]]
-    print("controller on wall clock with the twin, through the bus (router on loopback, peers; 2 shared cores: noisy)")
-    print(f"{r['ticks']} ticks of one goal, {r['nonzero']} non-zero commands, {r['holding']} holding statuses")
-    print(f"{'quantity':<44} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
-    rows = [("tick period (command arrivals here)", r["periods"]),
-            ("tick jitter |period - 100 ms|", jitter),
-            ("tick period (controller's own)", r["own_period"]),
-            ("latency newest state -> command (here)", r["latencies"]),
-            ("latency sample -> command (controller's own)", r["own_latency"]),
-            ("raw Zenoh get() round trip, 1.3 kB reply", r["raw"])]
+    print(f"controller on wall clock with the twin, through the bus (router on loopback, peers; "
+          f"{'--realtime' if args.realtime else 'normal scheduling'}; {os.cpu_count()} cores)")
+    print(f"{r['ticks']} ticks of one goal, {r['nonzero']} non-zero commands, {len(r['holding'])} holding ticks"
+          + (f" (first: {r['holding'][0]})" if r["holding"] else ""))
+    print(f"{'quantity':<46} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
+    rows = [("latency state put -> command put", r["latency"]),
+            ("tick jitter |command period - 100 ms|", r["jitter"]),
+            ("raw chain latency state put -> command put", r["raw_latency"]),
+            ("raw chain jitter", r["raw_jitter"]),
+            ("latency state -> command as they arrive here", r["here"]),
+            ("jitter of the commands as they arrive here", r["here_jitter"]),
+            ("latency sample -> command (controller's own)", r["own_latency"])]
     for name, values in rows:
         if values:
-            print(f"{name:<44} {ms(percentile(values, 50))} {ms(percentile(values, 99))} {ms(max(values))}")
-    p99 = percentile(r["latencies"], 99)
-    raw50, raw99 = percentile(r["raw"], 50), percentile(r["raw"], 99)
-    met = p99 <= TARGET_P99_S
-    print(f"latency p99 {p99 * 1000:.2f} ms, target <= {TARGET_P99_S * 1000:.0f} ms: {verdict(met)} "
-          f"(ratio to target {p99 / TARGET_P99_S:.2f}); against the raw round trip: "
-          f"p50 x{percentile(r['latencies'], 50) / raw50:.1f}, p99 x{p99 / raw99:.1f}")
-    print(json.dumps({"latency_p50_ms": round(percentile(r["latencies"], 50) * 1000, 3), "latency_p99_ms": round(p99 * 1000, 3),
-                      "period_p50_ms": round(percentile(r["periods"], 50) * 1000, 3),
-                      "jitter_p50_ms": round(percentile(jitter, 50) * 1000, 3), "jitter_p99_ms": round(percentile(jitter, 99) * 1000, 3),
-                      "raw_p50_ms": round(raw50 * 1000, 3), "raw_p99_ms": round(raw99 * 1000, 3)}))
-    return 1 if args.strict and not met else 0
+            print(f"{name:<46} {ms(percentile(values, 50))} {ms(percentile(values, 99))} {ms(max(values))}")
+    lat99, jit99, raw99 = (percentile(r[k], 99) for k in ("latency", "jitter", "raw_latency"))
+    checks = [(f"latency p99 {lat99 * 1000:.2f} ms, target <= {TARGET_LATENCY_P99_S * 1000:g} ms",
+               lat99 <= TARGET_LATENCY_P99_S, lat99 / TARGET_LATENCY_P99_S),
+              (f"tick jitter p99 {jit99 * 1000:.2f} ms, target <= {TARGET_JITTER_P99_S * 1000:g} ms",
+               jit99 <= TARGET_JITTER_P99_S, jit99 / TARGET_JITTER_P99_S),
+              (f"latency p99 against the raw chain's ({raw99 * 1000:.2f} ms): x{lat99 / raw99:.2f}, target <= "
+               f"x{TARGET_RATIO_P99:g}", lat99 / raw99 <= TARGET_RATIO_P99, lat99 / raw99 / TARGET_RATIO_P99)]
+    for text, met, ratio in checks:
+        print(f"{text}: {verdict(met)} (ratio to target {ratio:.2f})")
+    print(json.dumps({"latency_p50_ms": round(percentile(r["latency"], 50) * 1000, 3), "latency_p99_ms": round(lat99 * 1000, 3),
+                      "jitter_p50_ms": round(percentile(r["jitter"], 50) * 1000, 3), "jitter_p99_ms": round(jit99 * 1000, 3),
+                      "raw_latency_p50_ms": round(percentile(r["raw_latency"], 50) * 1000, 3),
+                      "raw_latency_p99_ms": round(raw99 * 1000, 3), "holding_ticks": len(r["holding"]),
+                      "realtime": args.realtime}))
+    return 0 if all(met for _, met, _ in checks) else 1
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ through the bus against a raw Zenoh query of the same size measured in the same 
 
 Timings on a shared 2-core machine are noisy: run it twice before believing a miss.
 
-    .venv/bin/python bench/bench_estimator.py [--skip-training] [--trials 2000] [--strict]
+    .venv/bin/python bench/bench_estimator.py [--skip-training] [--trials 2000]
 """
 
 from __future__ import annotations
@@ -215,7 +215,6 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=2000)
     parser.add_argument("--skip-training", action="store_true")
-    parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     parser.add_argument("--raw-server", nargs=2, metavar=("ENDPOINT", "BYTES"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.raw_server:
@@ -248,7 +247,7 @@ def main() -> int:
     print("the service's request handling in process (decode, update, Ĵ, encode), after idling before each:")
     for gap, times in gaps.items():
         print(line(f"after {gap * 1e3:g} ms idle", times))
-    return 0 if all(met) or not args.strict else 1
+    return 0 if all(met) else 1
 
 
 if __name__ == "__main__":

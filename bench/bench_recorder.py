@@ -7,7 +7,7 @@ the publisher is a separate process. Throughput = N / (first publish -> last mes
 
 Target: >= 5000 messages/s.
 
-    .venv/bin/python bench/bench_recorder.py [--count 20000] [--strict]
+    .venv/bin/python bench/bench_recorder.py [--count 20000]
 """
 
 from __future__ import annotations
@@ -69,7 +69,6 @@ def publish(endpoint: str, count: int) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--count", type=int, default=20000, help="messages to publish")
-    parser.add_argument("--strict", action="store_true", help="exit 1 when the target is missed (loss always fails)")
     parser.add_argument("--publish", metavar="ENDPOINT", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.publish:
@@ -122,7 +121,7 @@ def main() -> int:
     print(f"target >= {TARGET_MSG_S:.0f} msg/s with zero loss: {verdict(met)} (ratio to target {rate / TARGET_MSG_S:.2f})")
     if lost or not in_order:
         return 1
-    return 1 if args.strict and not met else 0
+    return 0 if met else 1
 
 
 if __name__ == "__main__":

@@ -73,7 +73,6 @@ def main() -> int:
     parser.add_argument("--collect-samples", type=int, default=3000, help="samples per collect run (extrapolated)")
     parser.add_argument("--full", action="store_true", help="collect the full 30 000 samples per task")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (others' work slows these figures)")
     met = []
@@ -97,7 +96,7 @@ def main() -> int:
               f"{projected_cpu:6.1f} s on {args.workers} free cores (worker CPU time / {args.workers}); "
               f"ratio to the {target:.0f} s target {projected / target:.2f} wall, {projected_cpu / target:.2f} CPU "
               f"({verdict(ok)})")
-    return 0 if all(met) or not args.strict else 1
+    return 0 if all(met) else 1
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ moves as in data collection; each goes through the bus encoding first, as the se
 
 The machine is shared: figures are noisy; the medians are the figures to quote.
 
-    .venv/bin/python bench/bench_vision.py [--frames 60] [--strict]
+    .venv/bin/python bench/bench_vision.py [--frames 60]
 """
 
 from __future__ import annotations
@@ -67,7 +67,6 @@ def measure(task: str, frames: int) -> dict[str, list[float]]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--strict", action="store_true", help="exit 1 when the core misses its target")
     args = ap.parse_args()
     met_all = True
     for task in ("2d", "3d"):
@@ -82,7 +81,7 @@ def main() -> int:
               f"{verdict(met)} (ratio {core / TARGET_CORE_MS:.2f})")
         print(f"  rendering median {statistics.median(t['render']):.1f} ms: at most "
               f"{1000 / statistics.median(t['render']):.0f} frames/s from one core (10 Hz needs 100 ms per frame)")
-    return 1 if args.strict and not met_all else 0
+    return 0 if met_all else 1
 
 
 if __name__ == "__main__":

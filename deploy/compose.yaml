@@ -13,6 +13,8 @@
 #   DLO_LISTEN      where the router listens               DLO_CONNECT      where every other service connects
 #   DLO_RECORD_DIR  where the recorder writes MCAP files   DLO_RUN_DIR      the stack's own state (estimator weights)
 #   DLO_FEATURES    twin (ground truth) | vision           DLO_CAMERA_FLAG  --no-camera | --camera (robot_io frames)
+#   DLO_REALTIME    1: robot_io, estimator and controller ask for SCHED_FIFO and (4+ cores) a core each; in Docker
+#                   that needs `cap_add: [SYS_NICE]` and `ulimits: {rtprio: 99}` on those services
 #
 #   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): every service then loads
 #                   DLO_CREDENTIALS/<DLO_ROLE>/zenoh.json5 (TLS, its role's password) and is a client of the router
@@ -35,6 +37,7 @@ x-dlo-env: &dlo-env
   DLO_CONNECT: ${DLO_CONNECT:-tcp/router:7447}
   DLO_RIG: ${DLO_RIG:-sim}
   DLO_CREDENTIALS: ${DLO_CREDENTIALS:-}
+  DLO_REALTIME: ${DLO_REALTIME:-}
 
 x-dlo-image: &dlo-image
   image: dlo:latest

@@ -59,6 +59,10 @@ class EndEffectorState(Message):
     ends_quat: EndQuats
     r_dot_applied: DofVector = Field(description="velocity applied in the last step after safety clipping, m/s and rad/s per DoF")
     command_seq: int | None = Field(None, description="seq of the VelocityCommand that was applied, if any")
+    measured_ns: int | None = Field(None, ge=0, description="when the poses were read from the robot, ns since the Unix "
+                                                            "epoch (stamp_ns is when this message was published)")
+    applied_ns: int | None = Field(None, ge=0, description="when robot_io began applying the command of command_seq "
+                                                           "(the step that led to this state), ns since the Unix epoch")
     clipped: bool = Field(False, description="true when the safety layer changed the commanded velocity")
     clip_reasons: list[Annotated[str, Field(max_length=200)]] = Field(default_factory=list, max_length=16)
     fault: str = Field("", max_length=500, description="non-empty: the robot is stopped and latched until cleared")
@@ -80,6 +84,10 @@ class VelocityCommand(Message):
     goal_id: str = Field("", max_length=100)
     r_dot: DofVector = Field(description="m/s for linear axes, rad/s for angular axes")
     duration_s: Annotated[float, Field(gt=0, le=1.0)] = Field(0.1, description="how long to apply it, s")
+    computed_ns: int | None = Field(None, ge=0, description="when the controller computed it, ns since the Unix epoch")
+    state_seq: int | None = Field(None, ge=0, description="seq of the EndEffectorState it was computed from (None: "
+                                                          "a stop, computed from nothing)")
+    features_seq: int | None = Field(None, ge=0, description="seq of the FeaturePositions it was computed from")
 
     @model_validator(mode="after")
     def _shapes(self):

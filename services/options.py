@@ -17,6 +17,12 @@ ray_option = click.option(
          "Needs pip install 'dlo[ray]'.")
 
 
+realtime_option = click.option(
+    "--realtime/--no-realtime", envvar="DLO_REALTIME", default=False, show_default=True,
+    help="A process of the 10 Hz loop: ask for SCHED_FIFO and, with 4+ cores, a core of its own; the log says "
+         "what the system allowed (env DLO_REALTIME; `dlo up --realtime` sets it for the loop).")
+
+
 def given(name: str) -> bool:
     """Whether option `name` of the running command came from the command line or its environment variable."""
     source = click.get_current_context().get_parameter_source(name)

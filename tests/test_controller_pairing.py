@@ -6,7 +6,8 @@ import numpy as np
 
 from schemas.examples import example
 from schemas.messages import EndEffectorState, FeaturePositions
-from services.controller.pairing import StateHistory, capture_time_ns, nearest_state
+from services.controller.pairing import (SentCommands, StateHistory, capture_time_ns, commanded_for, measured_time_ns,
+                                        nearest_state)
 from services.controller.step import Sample, transition
 
 T0_NS = 1_700_000_000_000_000_000
@@ -66,3 +67,34 @@ def test_paired_samples_give_the_transition_of_their_instants():
     assert tr is not None and abs(tr.dt_s - 0.1) < 1e-6  # capture to capture, not publish to publish (0.12 s)
     np.testing.assert_allclose(np.array(tr.x_dot)[:, 0], 0.04, rtol=1e-5)
     assert tr.r_dot[0] == 0.01 * 2  # the velocity of the state at the second capture (state 2), not the newest
+
+
+def test_a_state_is_paired_by_when_it_was_measured_not_when_it_was_published():
+    history = StateHistory()
+    for k in range(4):  # each state published 40 ms after robot_io read it
+        s = state(k)
+        history.add(s.model_copy(update={"measured_ns": s.stamp_ns - 40 * MS}))
+    f = features(captured_ms=165, published_ms=200, x0=0.0)
+    assert history.pair(f, within_s=0.03)[0].stamp_ns == state(2).stamp_ns  # read at 160 ms, published at 200
+    assert measured_time_ns(state(1)) == state(1).stamp_ns                  # no measured_ns: its publish time
+
+
+def test_the_command_a_state_applied_is_looked_up_by_its_command_seq():
+    sent = SentCommands(keep=3)
+    for seq in range(1, 6):
+        sent.add(seq, np.full(6, float(seq)))
+    s = state(1)
+    assert np.allclose(sent.applied_by(s.model_copy(update={"command_seq": 4})), 4.0)   # not the last one sent
+    assert np.allclose(sent.applied_by(s.model_copy(update={"command_seq": 1})), 0.0)   # forgotten: unknown
+    assert np.allclose(sent.applied_by(s.model_copy(update={"command_seq": None})), 0.0)  # the deadman held still
+    assert np.allclose(commanded_for(s.model_copy(update={"command_seq": 7}), {7: [1, 2, 3, 4, 5, 6]}.get),
+                       [1, 2, 3, 4, 5, 6])
+
+
+def test_features_of_a_step_are_paired_with_the_state_of_that_step():
+    history = StateHistory()
+    for k in range(6):
+        history.add(state(k).model_copy(update={"step": 10 + k}))
+    f = features(captured_ms=480, published_ms=490, x0=0.0).model_copy(update={"step": 12})  # times say state 5
+    assert history.pair(f, within_s=0.1)[0].step == 12
+    assert history.pair(f.model_copy(update={"step": 99}), within_s=0.1)[0].step == 15  # unknown step: by time

@@ -55,3 +55,12 @@ def test_noise_reaches_the_loop_not_the_score_and_a_delay_holds_the_first_step(g
     e, p = late["errors_m"], plain["errors_m"]
     assert abs(e[1] - e[0]) < 0.1 * abs(p[1] - p[0])
     assert abs(e[2] - e[1]) > 0.5 * abs(p[1] - p[0])
+
+
+def test_a_delayed_command_is_not_taken_for_a_refused_one(goals_path):
+    from services.robot_io.goals import load_goals
+
+    gf = load_goals(goals_path)
+    # the first step applies the delay line's zeros for a non-zero command: that is the delay, not a refusal
+    late = run_case(EvalConfig.build("2d", "ours", time_budget_s=0.5, realism={"actuation_delay_steps": 1}), gf, 0)
+    assert late["refused_steps"] == 0 and late["clipped_steps"] == 0

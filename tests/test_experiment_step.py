@@ -15,10 +15,10 @@ SPEC = task_spec("2d")
 LIMITS = np.array([0.1, 0.1, 0.5, 0.1, 0.1, 0.5])
 
 
-def sample(step, positions, r_applied=None, time_s=None):
+def sample(step, positions, r_applied=None, time_s=None, commanded=None):
     return Sample(positions=np.asarray(positions, float), ends_pos=np.array([[-0.275, 0, 0], [0.275, 0, 0.0]]),
                   ends_quat=quat_from_yaw(np.zeros(2)), r_dot_applied=np.zeros(6) if r_applied is None else r_applied,
-                  time_s=0.1 * step if time_s is None else time_s, step=step, state_step=step)
+                  time_s=0.1 * step if time_s is None else time_s, step=step, state_step=step, commanded=commanded)
 
 
 def test_transition_is_the_finite_difference_of_contiguous_samples_only():
@@ -87,3 +87,18 @@ def test_the_online_update_is_asked_for_only_near_the_goal_when_so_configured():
     assert always.request(sample(0, far), "g").online
     never = GoalStepper(SPEC, ControllerConfig(task="2d", online=False, online_below_m=0.1), goal, m=8)
     assert not never.request(sample(0, near), "g").online
+
+
+def test_a_refusal_is_judged_against_the_command_the_step_applied_not_the_last_one_sent():
+    cfg = ControllerConfig(task="2d", clock="sim", refusals={"enabled": True, "block_s": 0.5, "back_off": 0.0})
+    st = GoalStepper(SPEC, cfg, ValidGoal("g", list(range(8)), goal_arc(), 0.05, 30.0), m=8)
+    straight = np.stack([np.linspace(-0.22, 0.22, 8), np.zeros(8)], axis=1)
+    J = np.tile(np.eye(2, 6), (8, 1))
+    first = st.command(sample(0, straight), J, 0.0)
+    assert np.any(first != 0)
+    # a step late (a real arm, an actuation delay): the step applied the zero command before, and came back zero
+    st.command(sample(1, straight, np.zeros(6), commanded=np.zeros(6)), J, 0.1)
+    assert st.refusals == 0
+    # the next step applied `first` and came back zero: that one was refused
+    st.command(sample(2, straight, np.zeros(6), commanded=first), J, 0.2)
+    assert st.refusals == 1

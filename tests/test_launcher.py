@@ -47,6 +47,9 @@ def test_the_shipped_compose_file_describes_the_stack():
     docker = {p.name: p for p in load_plan(DEFAULT_COMPOSE, {})}
     assert docker["controller"].environment["DLO_CONNECT"] == "tcp/router:7447"
     assert docker["router"].command[-1] == "tcp/0.0.0.0:7447"
+    # `dlo up --realtime` reaches every service; the loop processes act on it (services/realtime.py)
+    assert all(p.environment["DLO_REALTIME"] == "" for p in plans)
+    assert all(p.environment["DLO_REALTIME"] == "1" for p in load_plan(DEFAULT_COMPOSE, {**env, "DLO_REALTIME": "1"}))
 
 
 def test_dependency_order_and_cycles(tmp_path):

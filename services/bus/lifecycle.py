@@ -24,6 +24,7 @@ import zenoh
 
 from services.bus.config import BusConfig
 from services.bus.typed import Bus
+from services.realtime import Realtime, enter_realtime, leave_realtime
 
 
 @dataclass
@@ -72,11 +73,16 @@ def stop_on_signals(stop: threading.Event) -> Iterator[None]:
 
 @contextlib.contextmanager
 def run_service(name: str, config: BusConfig, stop: threading.Event | None = None, *,
-                announce: bool = True) -> Iterator[Service]:
+                announce: bool = True, realtime: Realtime | None = None) -> Iterator[Service]:
+    """`realtime`: a loop process asks for real-time scheduling first (services/realtime.py), so that the
+    session's threads inherit it."""
     stop = stop or threading.Event()
+    said = enter_realtime(name, realtime) if realtime is not None else []
     with stop_on_signals(stop), zenoh.open(config.zenoh_config()) as session:
         bus = Bus(session, config.rig)
         svc = Service(name, bus, stop)
+        for line in said:
+            svc.log.info("--realtime: %s", line)
         if announce:
             svc.announce()
         where = config.listen if config.mode == "router" else config.connect
@@ -88,6 +94,8 @@ def run_service(name: str, config: BusConfig, stop: threading.Event | None = Non
             raise
         finally:
             stop.set()
+            if realtime is not None:
+                leave_realtime()
             try:
                 bus.health(name, "stopping")
             finally:

@@ -199,13 +199,23 @@ class Bus:
         return sub
 
     def latest(self, key: Key | str, *, model: type[M] | None = None,
-               on_invalid: Callable[[Invalid], None] = _log_invalid) -> Latest[M]:
+               on_invalid: Callable[[Invalid], None] = _log_invalid,
+               also: Callable[[M], None] | None = None) -> Latest[M]:
+        """The newest message of `key`; `also` is called with each one first, so what it keeps is there by the
+        time a waiter on the box wakes (one subscriber: two would race)."""
         box: Latest[M] = Latest()
-        self.subscribe(key, box._set, model=model, on_invalid=on_invalid)
+
+        def take(message: M) -> None:
+            also(message)
+            box._set(message)
+
+        self.subscribe(key, box._set if also is None else take, model=model, on_invalid=on_invalid)
         return box
 
-    def queryable(self, key: Key, handler: Callable[[M | Invalid], R]):
-        """Serve `key`: `handler` turns each request (or its decoding failure) into a reply message."""
+    def queryable(self, key: Key, handler: Callable[[M | Invalid], R],
+                  after: Callable[[M | Invalid, R], None] | None = None):
+        """Serve `key`: `handler` turns each request (or its decoding failure) into a reply message; `after`
+        gets both once the reply is on its way (logging there does not delay the one who asked)."""
         request_model = key.message
         k = self.key(key)
 
@@ -220,6 +230,11 @@ class Bus:
                     query.reply_err(f"{type(e).__name__}: {e}".encode(), encoding=zenoh.Encoding.TEXT_PLAIN)
                     return
                 query.reply(k, reply.to_json_bytes(), encoding=JSON)
+            if after is not None:
+                try:
+                    after(request, reply)
+                except Exception:  # noqa: BLE001 - never take the queryable down
+                    log.exception("after-reply hook for %s failed", k)
 
         q = self.session.declare_queryable(k, on_query)
         self._declared.append(q)

@@ -20,7 +20,8 @@ from services.bus.lifecycle import run_service, setup_logging
 from services.bus.operator import no_service, open_session
 from services.controller.config import ControlLaw, ControllerConfig
 from services.controller.validation import goal_id_of
-from services.options import bus_options
+from services.options import bus_options, realtime_option
+from services.realtime import Realtime
 from services.tuned import controller_settings, merged
 
 EXIT_ACCEPTED, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
@@ -65,10 +66,11 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON file with ControllerConfig fields, over the task's reported settings (services/tuned.py); "
                    "the flags above win.")
+@realtime_option
 @bus_options
 def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, crossing,
                approach, recovery, stop_when,
-               dlo_length_m, dlo_name, dlo_seed, workspace, config_path, bus_config: BusConfig):
+               dlo_length_m, dlo_name, dlo_seed, workspace, config_path, realtime, bus_config: BusConfig):
     """Run the shape controller at 10 Hz: ṙ = −α Ĵ⁺ Δx towards the goals put on dlo/<rig>/goal (eq. 13).
 
     Each tick it reads the newest state and features, asks the estimator for Ĵ (one query, with the last
@@ -106,7 +108,7 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
     config = ControllerConfig.model_validate(cfg)
     from services.controller.service import ControllerService
 
-    with run_service("controller", bus_config, announce=False) as svc:
+    with run_service("controller", bus_config, announce=False, realtime=Realtime() if realtime else None) as svc:
         service = ControllerService(svc, config)
         svc.announce(settings=settings_record(config))  # a replay re-runs the goals with these
         svc.log.info("task %s, clock %s, α = %g, bounds %g m/s / %g rad/s", config.task, config.clock,

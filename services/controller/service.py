@@ -33,7 +33,7 @@ from services.controller.config import ControllerConfig
 from services.controller.control_law import is_safe_command
 from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.step import GoalStepper, Sample, sample_of
-from services.controller.pairing import StateHistory
+from services.controller.pairing import SentCommands, StateHistory
 from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
                                             parse_goal, validate_goal)
 
@@ -87,10 +87,10 @@ class ControllerService:
         self.outcome_pub = b.publisher(keys.GOAL_OUTCOME)
         feature_key = keys.FEATURES_TWIN if cfg.features_source == "twin" else keys.FEATURES_VISION
         self.features: Latest[FeaturePositions] = b.latest(feature_key)
-        self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE)
         self.history = StateHistory()  # wall clock: the state of each feature sample's instant (pairing.py)
-        if cfg.clock == "wall":
-            b.subscribe(keys.ROBOT_STATE, self.history.add)
+        self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE,
+                                                        also=self.history.add if cfg.clock == "wall" else None)
+        self.sent = SentCommands()  # what each state's command_seq commanded (pairing.py)
         b.subscribe(keys.GOAL, self._on_goal, on_invalid=self._on_bad_goal)
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
         b.subscribe(keys.ROBOT_HOME, lambda r: self._on_robot_request("sent the robot home", r))
@@ -367,7 +367,7 @@ class ControllerService:
                 self.phase, self.reason = "running", ""
                 run.stepper.accept(sample)
         if r_dot is not None:
-            self._publish_command(r_dot, run.goal.goal_id)
+            self._publish_command(r_dot, run.goal.goal_id, run.inputs)
             run.inputs["command_seq"] = self.seq
             if self.cfg.clock == "sim":
                 self._pending_seq = self.seq
@@ -391,7 +391,8 @@ class ControllerService:
         if run.start_time_s is None:
             run.start_time_s = now_s
         run.last_time_s = now_s
-        sample = sample_of(obs.state, obs.features, x, self.cfg.period_s, wall_clock=self.cfg.clock == "wall")
+        sample = sample_of(obs.state, obs.features, x, self.cfg.period_s, wall_clock=self.cfg.clock == "wall",
+                           commanded=self.sent.applied_by(obs.state))
         run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": now_s - run.start_time_s,
                       "reached": "scored"}
         err = task_error_norm(run.stepper.task_error(sample))
@@ -434,13 +435,17 @@ class ControllerService:
 
     # -- output ----------------------------------------------------------------------------------------------
 
-    def _publish_command(self, r_dot: np.ndarray, goal_id: str) -> None:
+    def _publish_command(self, r_dot: np.ndarray, goal_id: str, inputs: dict | None = None) -> None:
+        """`inputs`: the tick's TickInputs fields, when the command was computed from a state and features."""
         if not is_safe_command(r_dot, self.bounds):  # the last gate: nothing unsafe leaves
             self.log.error("refusing to send an unsafe command %s; sending zero", r_dot)
             r_dot = np.zeros(self.spec.n)
         self.seq += 1
+        self.sent.add(self.seq, r_dot)
         self.command_pub.put(VelocityCommand(task=self.cfg.task, seq=self.seq, goal_id=goal_id,
-                                             r_dot=[float(v) for v in r_dot], duration_s=self.cfg.period_s))
+                                             r_dot=[float(v) for v in r_dot], duration_s=self.cfg.period_s,
+                                             computed_ns=time.time_ns(), state_seq=(inputs or {}).get("state_seq"),
+                                             features_seq=(inputs or {}).get("features_seq")))
 
     def _publish_status(self, start: float, latency_s: float | None, inputs: dict | None = None) -> None:
         """Status of this tick; `latency_s`: from the arrival of the sample acted on to its command, s;

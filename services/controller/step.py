@@ -48,13 +48,16 @@ class Sample:
     time_s: float              # when the features were taken (sim time on the twin), s
     step: int | None = None    # twin step of the features (lockstep), if known
     state_step: int | None = None  # twin step of the robot state, if known
+    commanded: np.ndarray | None = None  # (n,) what had been commanded for the step that led here (None: the
+    #                                      stepper's last command, as in process without actuation delay)
 
 
 def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, period_s: float,
-              wall_clock: bool = False) -> Sample:
+              wall_clock: bool = False, commanded: np.ndarray | None = None) -> Sample:
     """The tick's Sample from the messages it acts on; the features' time is sim time on the twin (or their step
     × the period), else their stamp. `wall_clock`: their capture time (the state given is the one of that
-    instant: services/controller/pairing.py)."""
+    instant: services/controller/pairing.py). `commanded`: the command of the state's command_seq
+    (pairing.SentCommands)."""
     if wall_clock:
         time_s = capture_time_ns(features) * 1e-9
     elif features.sim_time_s is not None:
@@ -66,7 +69,7 @@ def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np
     return Sample(positions=positions, ends_pos=np.asarray(state.ends_pos, dtype=float),
                   ends_quat=np.asarray(state.ends_quat, dtype=float),
                   r_dot_applied=np.asarray(state.r_dot_applied, dtype=float), time_s=time_s, step=features.step,
-                  state_step=state.step)
+                  state_step=state.step, commanded=commanded)
 
 
 def transition(prev: Sample | None, cur: Sample, period_s: float) -> Transition | None:
@@ -294,9 +297,10 @@ class GoalStepper:
         cfg = self.cfg.refusals
         if not cfg.enabled:
             return r_dot
-        if refused(self.last_command, sample.r_dot_applied):
+        commanded = sample.commanded if sample.commanded is not None else self.last_command
+        if refused(commanded, sample.r_dot_applied):
             self.refusals += 1
-            d = self.last_command / self.bounds
+            d = commanded / self.bounds
             self.blocked = (self.blocked + [(d / np.linalg.norm(d), elapsed_s + cfg.block_s)])[-(self.task.n - 1):]
         self.blocked = [(d, until) for d, until in self.blocked if until > elapsed_s + 1e-9]
         return avoid_blocked(r_dot, [d for d, _ in self.blocked], self.bounds, cfg.back_off)

@@ -12,7 +12,8 @@ import click
 import numpy as np
 
 from schemas.tasks import TASKS
-from services.options import bus_options
+from services.options import bus_options, realtime_option
+from services.realtime import Realtime
 
 TASK = click.Choice(sorted(TASKS))
 
@@ -276,9 +277,10 @@ def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, 
               help="Shorten an update that would remove more than this share of the approximation error at a "
                    "fixed state (inf: the paper's plain law; > 2 diverges) [the reported setting: 0.1].")
 @click.option("--save-period-s", type=float, default=10.0, show_default=True)
+@realtime_option
 @bus_options
 def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline, eta1, eta2, hold_off_s,
-              max_step_gain, save_period_s, bus_config):
+              max_step_gain, save_period_s, realtime, bus_config):
     """Serve Jacobians: JacobianRequest -> JacobianReply on dlo/<rig>/estimator/jacobian.
 
     Learns online from each request's transition (eq. 14), resets on a new goal id, republishes requests
@@ -302,7 +304,7 @@ def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline
                           reset_on_new_goal=not keep_on_new_goal, save_period_s=save_period_s,
                           online=OnlineConfig(**{**online_settings(task), **given}))
     try:
-        serve(cfg, bus_config)
+        serve(cfg, bus_config, realtime=Realtime() if realtime else None)
     except (FileNotFoundError, ValueError) as e:
         raise click.ClickException(str(e)) from None
 

@@ -25,6 +25,7 @@ from services.bus.config import BusConfig
 from services.bus.lifecycle import run_service
 from services.bus.typed import Invalid
 from services.estimator.adaptive import AdaptiveJacobian, OnlineConfig, load_adaptive
+from services.realtime import Realtime
 
 
 def default_state_file(rig: str, task: str) -> Path:
@@ -129,15 +130,16 @@ class JacobianServer:
         return f"resumed {path}: goal {self.goal_id!r}, {self.est.update_count} updates"
 
 
-def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | None = None) -> None:
-    """Run until SIGINT/SIGTERM (or `stop`)."""
+def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | None = None,
+          realtime: Realtime | None = None) -> None:
+    """Run until SIGINT/SIGTERM (or `stop`); `realtime`: see services/realtime.py."""
     import torch
 
     torch.set_num_threads(1)  # only small operations here; a second thread adds latency spikes
     est = load_adaptive(cfg.task, cfg.model_path, cfg.online)
     server = JacobianServer(est, cfg.reset_on_new_goal)
     state_file = cfg.state_file or default_state_file(bus_config.rig, cfg.task)
-    with run_service(cfg.service_name, bus_config, stop, announce=False) as svc:
+    with run_service(cfg.service_name, bus_config, stop, announce=False, realtime=realtime) as svc:
         svc.log.info("model %s (m=%d, l=%d, n=%d, q=%d)", est.version, est.m, est.l, est.n, est.model.q)
         if cfg.resume:
             svc.log.info(server.load(state_file))
@@ -156,18 +158,16 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
                 except Exception:  # noqa: BLE001 - a failed log put must not end the logging
                     svc.log.exception("publishing the request/reply log failed")
 
-        def on_request(request):
-            reply = server.handle(request)
+        def logged(request, reply):
             if isinstance(request, Invalid):
                 svc.log.warning("refused: %s", reply.error)
                 request = None
             to_log.put((request, reply))
-            return reply
 
         logger = threading.Thread(target=publish_logs, name="estimator-logs")
         logger.start()
         try:
-            svc.bus.queryable(keys.JACOBIAN, on_request)
+            svc.bus.queryable(keys.JACOBIAN, server.handle, after=logged)
             # liveliness and health only once the queryable answers; the settings let a replay re-run this estimator
             svc.announce(settings={**settings_record(cfg), "model_version": est.version})
             last_save = time.monotonic()

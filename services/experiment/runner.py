@@ -156,6 +156,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     realism = cfg.realism
     rng = realism.rng(index)
     delay = DelayLine(realism.actuation_delay_steps, spec.n)
+    commanded = None  # what the last step applied, out of the delay line: a refusal is judged against it
     while True:
         st = robot.get_state()
         elapsed = round(st.sim_time_s - t0, 9)  # sums of 0.1 s steps: no 4.6999… in the records
@@ -173,14 +174,15 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
             if not view.valid:  # the controller holds: zero velocity for the tick, no transition across it
                 counts["vision_held_steps"] += 1
                 stepper.forget()
-                applied = robot.send_action(delay.push(np.zeros(spec.n)), period).r_dot
+                commanded = delay.push(np.zeros(spec.n))
+                applied = robot.send_action(commanded, period).r_dot
                 step += 1
                 continue
             counts["vision_predicted_frames"] += bool(view.predicted.any())
             feature_err_mm.append(float(np.linalg.norm(view.positions - st.features, axis=1).mean() * 1e3))
             seen = view.positions
         sample = Sample(positions=seen, ends_pos=st.ends_pos, ends_quat=st.ends_quat, r_dot_applied=applied,
-                        time_s=st.sim_time_s, step=step, state_step=step)
+                        time_s=st.sim_time_s, step=step, state_step=step, commanded=commanded)
         tick0 = time.perf_counter()
         try:
             if end_to_end:
@@ -197,7 +199,8 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
             start_phase_s = elapsed
         if probe_end_s is None and cfg.method == "wls" and source.initialised:
             probe_end_s = elapsed
-        act = robot.send_action(delay.push(r_dot), period)
+        commanded = delay.push(r_dot)
+        act = robot.send_action(commanded, period)
         applied = act.r_dot
         counts["clipped_steps"] += bool(act.clipped)
         counts["undone_steps"] += any(r.startswith("step undone") for r in act.reasons)
@@ -221,6 +224,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         "stages": [[t, name] for t, name, _ in stages],
         "crossed": any(name == "crossing" for _, name, _ in stages),
         "recoveries": stepper.recoveries,
+        "refused_steps": stepper.refusals,
         "probe_end_s": probe_end_s,
         **counts,
         "reason": reason or score.verdict(),

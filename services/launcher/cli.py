@@ -56,12 +56,16 @@ def print_state(state: dict) -> None:
               help="TLS, a password per role and the router's access control (needs --connect tls/HOST:PORT); "
                    "credentials are made on first use under RUN_DIR/credentials/.")
 @click.option("--insecure", is_flag=True, help="Let the router listen off loopback without TLS and authentication.")
+@click.option("--realtime", is_flag=True,
+              help="Give robot_io, the estimator and the controller real-time scheduling (SCHED_FIFO) and, with 4+ "
+                   "cores, a core each (the other services keep to the rest); each one's log says what the system "
+                   "allowed (`grep realtime RUN_DIR/logs/*.log`).")
 @vision_option
 @compose_option
 @run_dir_option
 @bus_options
-def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, vision, compose_path, run_dir,
-       bus_config: BusConfig):
+def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, vision, compose_path,
+       run_dir, bus_config: BusConfig):
     """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with --vision).
 
     The services and their order, readiness and restart policy come from deploy/compose.yaml (the same
@@ -73,6 +77,7 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
       dlo up --task 2d                                 real time, on tcp/127.0.0.1:7447
       dlo up --task 2d --clock sim --record-dir runs/a
       dlo up --task 2d --vision                        the controller follows the camera, not ground truth
+      dlo up --task 2d --realtime                      the loop at real-time priority (see its logs)
       dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
       dlo up --secure --connect tls/10.0.0.5:7447      TLS, passwords and access control per role
       dlo down                                         (with the same --connect)
@@ -85,7 +90,8 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
         click.echo(str(e), err=True)
         sys.exit(2)
     plan = make_plan(compose_path, endpoint, bus_config.rig, run_dir, record_dir,
-                     task=task, clock=clock, dlo=dlo_name, **features_variables(vision), **security)
+                     task=task, clock=clock, dlo=dlo_name, realtime="1" if realtime else "",
+                     **features_variables(vision), **security)
     if foreground:
         stop = threading.Event()
         for s in (signal.SIGINT, signal.SIGTERM):

@@ -32,6 +32,7 @@ from schemas.keys import CONTROLLER_STATUS, GOAL_OUTCOME, alive_key
 from services.bus.config import BusConfig, role_config_file
 from services.bus.typed import Bus, Latest
 from services.launcher.compose import ServicePlan, load_plan
+from services.realtime import LOOP_ROLES, keep_off_loop_cores
 from services.launcher.faults import interrupted_outcome
 
 log = logging.getLogger("dlo.launcher")
@@ -162,6 +163,8 @@ class Supervisor:
             out.flush()
             r.process = subprocess.Popen(local_command(r.plan.command), stdin=subprocess.DEVNULL, stdout=out,
                                          stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
+        if env.get("DLO_REALTIME") and r.plan.name not in LOOP_ROLES:
+            keep_off_loop_cores(r.process.pid)
         r.state, r.exit_code = "starting", None
         self.save()
         log.info("%s: started (pid %d)", r.plan.name, r.process.pid)

@@ -33,6 +33,7 @@ from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositio
 from schemas.tasks import task_spec
 from services.controller.config import ControllerConfig
 from services.controller.scoring import GoalScore, task_error_norm
+from services.controller.pairing import commanded_for
 from services.controller.step import GoalStepper, sample_of
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
 from services.replay.recording import typed_records
@@ -339,7 +340,9 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
         return
     goal.ticks += 1
     t = inputs.goal_time_s
-    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg.period_s)
+    applied = lambda seq: getattr(commands.near(seq, log_time_ns), "r_dot", None)  # noqa: E731
+    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg.period_s,
+                       commanded=commanded_for(state, applied))
     score.observe(t, task_error_norm(stepper.task_error(sample)))
     if score.ended != (inputs.reached == "scored"):
         goal.decision_mismatches += 1

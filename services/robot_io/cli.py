@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options, ray_option
+from services.options import bus_options, ray_option, realtime_option
 from services.robot_io.goals import MOTION_S
 from services.robot_io.options import dlo_options
 
@@ -35,7 +35,9 @@ TASK = click.Choice(list(TASKS))
 @click.option("--dry-run", is_flag=True, help="ur5: contact no robot; log each speedL while the twin plays the object.")
 @click.option("--ur5-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="ur5: JSON of UR5Config fields (limits, accelerations, watchdog, ...).")
-def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts, table_frame, dry_run, ur5_config):
+@realtime_option
+def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts, table_frame, dry_run, ur5_config,
+             realtime):
     """Drive a robot from velocity commands on the bus and publish its state (and, on the twin, the
     ground-truth features).
 
@@ -51,21 +53,23 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts,
     """
     from services.bus.lifecycle import setup_logging
     from services.robot_io.backends import make_robot
+    from services.realtime import Realtime
     from services.robot_io.service import ServiceConfig, serve
 
     setup_logging()
+    rt = Realtime() if realtime else None
     if backend == "ur5":
         from services.robot_io.ur5.cli import ur5_robot
         from services.robot_io.ur5.driver import UR5SetupError
 
         robot = ur5_robot(task, hosts, table_frame, dry_run, ur5_config, clock, dlo, m)
         try:
-            serve(robot, ServiceConfig(clock=clock), bus_config)
+            serve(robot, ServiceConfig(clock=clock), bus_config, realtime=rt)
         except UR5SetupError as e:  # no robot, or the table file lacks what the task needs: exit 1, say why
             raise click.ClickException(str(e)) from None
         return
     robot = make_robot(backend, task, dlo=dlo, features=m)
-    serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz), bus_config)
+    serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz), bus_config, realtime=rt)
 
 
 @click.command()

@@ -2,7 +2,9 @@
 
 wall clock: a drift-free 10 Hz loop applies the newest command if it is fresher than 0.25 s, else holds
             still (deadman). When the commanding service's liveliness token vanishes (its process died),
-            the newest command is dropped at once: the next step holds still.
+            the newest command is dropped at once: the next step holds still. Each state leaves 60 ms into
+            its period (`state_phase_s`), stamped with when it was read (`measured_ns`) and when its step
+            began (`applied_ns`), so the states, and the commands each triggers, are as regular as the clock.
 sim clock:  lockstep: each command is one step of its duration (0.1 s), answered by one state with
             command_seq = that command's seq and one features message with the same step. At start, and
             every 0.5 s of wall time without commands, the latest state and features are published
@@ -33,6 +35,7 @@ from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
 from services.robot_io.command_gate import CommandGate
+from services.realtime import Realtime
 from services.robot_io.pose_servo import PoseServo, end_poses_reached, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 
@@ -44,6 +47,12 @@ class ServiceConfig(BaseModel):
     clock: Literal["wall", "sim"] = "wall"
     period_s: float = Field(0.1, gt=0, le=1.0, description="wall clock: loop period, s")
     deadman_s: float = Field(0.25, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
+    state_phase_s: float | None = Field(
+        0.06, ge=0, description="wall clock: publish each state this long after its step began, s, so that states "
+                                "(and the commands they trigger) follow the clock, not the backend's step time (the "
+                                "twin's physics takes 20-50 ms and varies by several); a step that takes longer "
+                                "publishes at once. The command computed from it is applied at the next step either "
+                                "way. None: publish as soon as the state is read")
     commander: str = Field("controller", pattern=r"^[A-Za-z0-9_\-]+$",
                            description="the service whose liveliness token vanishing stops the robot at the next step")
     idle_republish_s: float = Field(0.5, gt=0, le=10.0, description="sim clock: republish the state when idle this long, s")
@@ -161,7 +170,7 @@ class RobotIO:
             self._respond(RobotResponse(**answer, accepted=True, reason="driving the ends home; commands are ignored "
                                                                           "until they are there"))
 
-    def _home_step(self, duration_s: float) -> None:
+    def _home_step(self, duration_s: float, publish_at_mono_s: float | None = None) -> None:
         """One step toward home (the homing under way), or its end."""
         homing = self._homing
         answer = dict(request_id=homing.request.request_id, operation="home", accepted=True)
@@ -177,7 +186,7 @@ class RobotIO:
                                                                       f"{self.cfg.home_timeout_s:g} s of motion"))
         else:
             homing.moved_s += duration_s
-            self.apply(r_dot, duration_s, None)
+            self.apply(r_dot, duration_s, None, publish_at_mono_s)
 
     def _on_fault(self, fault: str) -> None:
         if fault:  # latched, maybe between two commands: the running goal must not resume once it is cleared
@@ -201,14 +210,16 @@ class RobotIO:
         self.bus.health(self.cfg.name, "degraded", reason[:1000])
 
     # ---- state out --------------------------------------------------------------------------------------
-    def publish(self, state: RobotState, applied: AppliedAction | None, command_seq: int | None) -> None:
+    def publish(self, state: RobotState, applied: AppliedAction | None, command_seq: int | None,
+                measured_ns: int | None = None, applied_ns: int | None = None) -> None:
+        """`measured_ns`: when `state` was read (default: now); `applied_ns`: when the step that led to it began."""
         r_dot = np.zeros(self.task.n) if applied is None else applied.r_dot
         reasons = [] if applied is None else [r[:200] for r in applied.reasons[:16]]
         msg = EndEffectorState(
             task=self.task.name, seq=self.seq, step=self.step, sim_time_s=state.sim_time_s,
             ends_pos=state.ends_pos.tolist(), ends_quat=state.ends_quat.tolist(), r_dot_applied=r_dot.tolist(),
             command_seq=command_seq, clipped=bool(applied and applied.clipped), clip_reasons=reasons,
-            fault=state.fault[:500])
+            fault=state.fault[:500], measured_ns=measured_ns or time.time_ns(), applied_ns=applied_ns)
         features = None
         if state.features is not None:
             features = FeaturePositions(source="twin", seq=self.seq, step=self.step, sim_time_s=state.sim_time_s,
@@ -224,8 +235,10 @@ class RobotIO:
             self.features_pub.put(features)
         self._last = (msg, features)
 
-    def apply(self, r_dot: np.ndarray, duration_s: float, command_seq: int | None) -> None:
-        """One step of the robot, then its state on the bus."""
+    def apply(self, r_dot: np.ndarray, duration_s: float, command_seq: int | None,
+              publish_at_mono_s: float | None = None) -> None:
+        """One step of the robot, then its state on the bus (not before `publish_at_mono_s`, if given)."""
+        applied_ns = time.time_ns()
         try:
             applied = self.robot.send_action(r_dot, duration_s)
         except ValueError as e:
@@ -235,7 +248,11 @@ class RobotIO:
         if command_seq is not None and self._degraded:
             self._degraded = ""
             self.bus.health(self.cfg.name, "running", "commands accepted again")
-        self.publish(self.robot.get_state(), applied, command_seq)
+        state = self.robot.get_state()
+        measured_ns = time.time_ns()
+        if publish_at_mono_s is not None:
+            self.svc.stop.wait(max(0.0, publish_at_mono_s - time.monotonic()))
+        self.publish(state, applied, command_seq, measured_ns, applied_ns)
 
     # ---- loops ------------------------------------------------------------------------------------------
     def run(self) -> None:
@@ -243,18 +260,19 @@ class RobotIO:
         (self._run_sim if self.cfg.clock == "sim" else self._run_wall)()
 
     def _run_wall(self) -> None:
-        period, stop = self.cfg.period_s, self.svc.stop
+        period, stop, phase = self.cfg.period_s, self.svc.stop, self.cfg.state_phase_s
         next_tick = time.monotonic()
         while not stop.is_set():
             self._handle_requests()
             with self._lock:
                 newest = self._newest
+            publish_at = None if phase is None else next_tick + phase
             if self._homing is not None:
-                self._home_step(period)
+                self._home_step(period, publish_at)
             elif newest is not None and time.monotonic() - newest[1] <= self.cfg.deadman_s:
-                self.apply(np.asarray(newest[0].r_dot, dtype=float), period, newest[0].seq)
+                self.apply(np.asarray(newest[0].r_dot, dtype=float), period, newest[0].seq, publish_at)
             else:
-                self.apply(np.zeros(self.task.n), period, None)
+                self.apply(np.zeros(self.task.n), period, None, publish_at)
             next_tick += period
             late = time.monotonic() - next_tick
             if late > period:  # fell behind (a slow step): start again from now rather than rush
@@ -291,8 +309,10 @@ class RobotIO:
                 log.warning("command %d not applied: %s", cmd.seq, why)
 
 
-def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threading.Event | None = None) -> None:
-    """Connect the robot, run the service until SIGINT/SIGTERM (or `stop`), then stop and disconnect it."""
+def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threading.Event | None = None,
+          realtime: Realtime | None = None) -> None:
+    """Connect the robot, run the service until SIGINT/SIGTERM (or `stop`), then stop and disconnect it;
+    `realtime`: see services/realtime.py."""
     robot.connect()
     stopped = False
 
@@ -304,7 +324,7 @@ def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threadi
             robot.disconnect()
 
     try:
-        with run_service(cfg.name, bus_config, stop) as svc:
+        with run_service(cfg.name, bus_config, stop, realtime=realtime) as svc:
             svc.log.info("%s backend, task %s, %s clock", robot.name, robot.task.name, cfg.clock)
             if hasattr(robot, "attach_bus"):  # a backend with bus duties of its own (ur5: robot/fault, robot/clear)
                 robot.attach_bus(svc.bus)
