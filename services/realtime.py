@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import os
 import resource
+import threading
+import time
 
 from pydantic import BaseModel, Field
 
@@ -88,3 +90,58 @@ def enter_realtime(role: str, cfg: Realtime | None = None) -> list[str]:
         said.append(f"real-time scheduling not allowed here ({getattr(e, 'strerror', None) or e}; it needs "
                     "CAP_SYS_NICE or an rtprio limit, e.g. `ulimit -r 99`): normal scheduling")
     return said
+
+
+class Rehearsal:
+    """Runs `rehearse()` (a dry run of the work an event brings) `lead_s` before the next event of a periodic
+    stream is due, so the real work finds its code and data in the caches.
+
+    Why: on these machines, work that ran 0.17 ms back to back takes 0.7 ms after a 10 ms pause and 0.9 ms after
+    100 ms, whether the core idled or spun meanwhile; only running the same code again restores it. The
+    period is learnt from the arrivals (`arrived()`); a stream that is not periodic (lockstep, as fast as it
+    goes) gets no rehearsals."""
+
+    def __init__(self, rehearse, lead_s: float = 0.002, min_period_s: float = 0.05, max_period_s: float = 0.2):
+        self.rehearse, self.lead_s = rehearse, lead_s
+        self.min_period_s, self.max_period_s = min_period_s, max_period_s
+        self._cond = threading.Condition()
+        self._last: float | None = None
+        self._period: float | None = None
+        self.rehearsals = 0
+
+    def arrived(self, t_mono_s: float) -> None:
+        with self._cond:
+            if self._last is not None:
+                gap = t_mono_s - self._last
+                self._period = gap if self.min_period_s <= gap <= self.max_period_s else None
+            self._last = t_mono_s
+            self._cond.notify_all()
+
+    def due_mono_s(self) -> float | None:
+        """When the next rehearsal is due (None: not periodic, or not known yet)."""
+        with self._cond:
+            if self._last is None or self._period is None:
+                return None
+            return self._last + self._period - self.lead_s
+
+    def run(self, stop: threading.Event) -> None:
+        """Rehearse before each expected event until `stop` (a thread of its own)."""
+        rehearsed_for = None
+        while not stop.is_set():
+            with self._cond:
+                last = self._last
+                due = None if last is None or self._period is None else last + self._period - self.lead_s
+                if due is None or last == rehearsed_for:
+                    due, wait = None, 0.5  # until the next arrival
+                else:
+                    wait = max(0.0, due - time.monotonic())
+                # a new arrival meanwhile moves the schedule: start over
+                if self._cond.wait_for(lambda: self._last != last or stop.is_set(), wait):
+                    continue
+            if due is not None:
+                rehearsed_for = last
+                try:
+                    self.rehearse()
+                    self.rehearsals += 1
+                except Exception:  # noqa: BLE001 - a rehearsal must never take the service down
+                    pass

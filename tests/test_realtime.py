@@ -58,3 +58,31 @@ def test_a_loop_service_started_with_realtime_says_what_it_got(router, bus, tmp_
     lines = [line for line in out.splitlines() if "--realtime:" in line]
     assert any("SCHED_FIFO priority" in line or "real-time scheduling not allowed here" in line for line in lines), out
     assert any("cores" in line or "pinned to core" in line for line in lines), out
+
+
+def test_a_rehearsal_comes_just_before_the_next_event_of_a_periodic_stream_only():
+    import threading
+    import time
+
+    from services.realtime import Rehearsal
+
+    done = threading.Event()
+    rehearsed_at = []
+    r = Rehearsal(lambda: (rehearsed_at.append(time.monotonic()), done.set()), lead_s=0.02)
+    assert r.due_mono_s() is None                       # nothing known yet
+    now = time.monotonic()
+    r.arrived(now - 0.01)
+    r.arrived(now + 0.001)                              # 11 ms apart: lockstep speed, not a 10 Hz stream
+    assert r.due_mono_s() is None
+    r.arrived(now + 0.1)                                # 99 ms: periodic
+    assert abs(r.due_mono_s() - (now + 0.1 + 0.099 - 0.02)) < 1e-9
+    stop = threading.Event()
+    thread = threading.Thread(target=r.run, args=(stop,))
+    thread.start()
+    try:
+        assert done.wait(2.0)
+        assert rehearsed_at[0] >= now + 0.179 - 1e-3   # not before it is due
+    finally:
+        stop.set()
+        thread.join(2.0)
+    assert r.rehearsals == 1                            # once per expected event, not again and again

@@ -25,7 +25,7 @@ from services.bus.config import BusConfig
 from services.bus.lifecycle import run_service
 from services.bus.typed import Invalid
 from services.estimator.adaptive import AdaptiveJacobian, OnlineConfig, load_adaptive
-from services.realtime import Realtime
+from services.realtime import Realtime, Rehearsal
 
 
 def default_state_file(rig: str, task: str) -> Path:
@@ -56,6 +56,19 @@ class JacobianServer:
         self.served = 0
         self.refused = 0
         self._lock = threading.Lock()
+        self._last: tuple[bytes, JacobianReply] | None = None  # the last request served (as JSON) and its reply
+
+    def rehearse(self) -> None:
+        """A dry run of the last request: decode, Ĵ at its state, encode; nothing learnt, nothing kept
+        (services/realtime.py Rehearsal: the next request then runs with warm caches)."""
+        if self._last is None:
+            return
+        data, reply = self._last
+        request = JacobianRequest.model_validate_json(data)
+        with self._lock:
+            self.est.jacobian(np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
+                              np.asarray(request.ends_quat, dtype=float), request.targets)
+        reply.to_json_bytes()
 
     def _refuse(self, error: str) -> JacobianReply:
         self.refused += 1
@@ -100,9 +113,11 @@ class JacobianServer:
             raise ValueError("the Jacobian is not finite at this state")
         self.served += 1
         # 1e-7 (m/s)/(m/s) is far below the model's accuracy and halves the reply's JSON
-        return JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(), model_version=est.version,
-                             update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset,
-                             tick=request.tick)
+        reply = JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(), model_version=est.version,
+                              update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset,
+                              tick=request.tick)
+        self._last = (request.to_json_bytes(), reply)
+        return reply
 
     # --- the state file -------------------------------------------------------------------------------
     def save(self, path: Path) -> None:
@@ -158,6 +173,12 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
                 except Exception:  # noqa: BLE001 - a failed log put must not end the logging
                     svc.log.exception("publishing the request/reply log failed")
 
+        rehearsal = Rehearsal(server.rehearse)
+
+        def served(request):
+            rehearsal.arrived(time.monotonic())
+            return server.handle(request)
+
         def logged(request, reply):
             if isinstance(request, Invalid):
                 svc.log.warning("refused: %s", reply.error)
@@ -166,8 +187,9 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
 
         logger = threading.Thread(target=publish_logs, name="estimator-logs")
         logger.start()
+        threading.Thread(target=rehearsal.run, args=(svc.stop,), name="estimator-rehearsal", daemon=True).start()
         try:
-            svc.bus.queryable(keys.JACOBIAN, server.handle, after=logged)
+            svc.bus.queryable(keys.JACOBIAN, served, after=logged)
             # liveliness and health only once the queryable answers; the settings let a replay re-run this estimator
             svc.announce(settings={**settings_record(cfg), "model_version": est.version})
             last_save = time.monotonic()
