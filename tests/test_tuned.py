@@ -73,7 +73,7 @@ def test_the_controller_service_starts_with_the_task_settings_and_flags_win(monk
 
 def test_the_estimator_service_starts_with_the_task_settings_and_flags_win(monkeypatch):
     seen = []
-    monkeypatch.setattr(estimator_service, "serve", lambda cfg, bus_config: seen.append(cfg.online))
+    monkeypatch.setattr(estimator_service, "serve", lambda cfg, bus_config, realtime=None: seen.append(cfg.online))
     for args in (["--task", "3d"], ["--task", "2d"], ["--task", "3d", "--eta2", "60", "--max-step-gain", "inf"]):
         result = CliRunner().invoke(estimator, args, catch_exceptions=False)
         assert result.exit_code == 0, result.output
