@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium
@@ -24,8 +27,22 @@ def test_the_environment_passes_gymnasiums_checker():
         env.close()
 
 
-def test_the_ids_are_registered_through_the_module_prefix():
-    env = gymnasium.make("services.envs:dlo/ShapeControl3D-v0", goals=str(ROOT / "results" / "goals-3d.json"))
+def test_import_gymnasium_alone_registers_the_ids_through_the_entry_point(tmp_path):
+    # a fresh interpreter outside the repository: only the installed package's `gymnasium.envs` entry point
+    # can have registered the ids before make
+    snippet = ("import sys, gymnasium\n"
+               "assert 'services.envs' in sys.modules, 'the plugin did not load'\n"
+               "env = gymnasium.make('dlo/ShapeControl2D-v0')\n"
+               "obs, info = env.reset(seed=3)\n"
+               "print(env.spec.id, obs['features'].shape, info['object'])\n")
+    out = subprocess.run([sys.executable, "-c", snippet], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[:3] == ["dlo/ShapeControl2D-v0", "(8,", "2)"], out.stdout
+    assert out.stdout.split()[3].startswith("train-")          # a training object, never the held-out one
+
+
+def test_the_ids_make_the_tasks_environments():
+    env = gymnasium.make("dlo/ShapeControl3D-v0", goals=str(ROOT / "results" / "goals-3d.json"))
     try:
         obs, info = env.reset(seed=1, options={"index": 4})
         assert obs["features"].shape == (8, 3) and obs["goal"].shape == (8, 3) and obs["ends_quat"].shape == (2, 4)
@@ -74,10 +91,6 @@ def test_it_truncates_at_the_budget_and_terminates_once_the_goal_is_held(tmp_pat
 
 
 def test_the_readme_example_runs_as_written():
-    import re
-    import subprocess
-    import sys
-
     readme = (ROOT / "README.md").read_text()
     rest = readme[readme.index("### As an RL researcher"):]
     snippet = re.search(r"```python\n(.*?)```", rest, re.S).group(1)

@@ -1,6 +1,6 @@
 """The twin as a Gymnasium environment: shape control of a deformable linear object held by two grippers.
 
-    import gymnasium, services.envs                      # the import registers the ids
+    import gymnasium                                     # its plugin entry point registers the ids
     env = gymnasium.make("dlo/ShapeControl2D-v0")        # random training objects, random goals
     env = gymnasium.make("dlo/ShapeControl3D-v0", goals="results/goals-3d.json")   # a goals file's goals
     obs, info = env.reset(seed=0)
