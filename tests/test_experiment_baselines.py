@@ -32,6 +32,7 @@ def test_a_two_case_eval_runs_end_to_end(method, model, tmp_path):
         assert c["method"] == method and len(c["errors_m"]) == 21      # t = 0, 0.1, …, 2 s
         # no start phase, crossing or recovery: the method's own command from the first tick
         assert c["start_phase_s"] is None and not c["crossed"] and c["recoveries"] == 0
+        assert c["stages"] == [[0.0, "end-to-end"]]
         assert c["command_ms_mean"] > 0
         assert c["errors_m"][-1] != c["errors_m"][0]                   # it moved the object
     summary = json.loads((out / "summary.json").read_text())

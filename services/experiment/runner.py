@@ -193,8 +193,9 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
             reason = str(e)
             break
         command_s.append(time.perf_counter() - tick0)
-        if not stages or stages[-1][1] != stepper.stage:
-            stages.append((elapsed, stepper.stage, stepper.stage_reason))
+        stage = "end-to-end" if end_to_end else stepper.stage  # the learned baselines have none of our stages
+        if not stages or stages[-1][1] != stage:
+            stages.append((elapsed, stage, stepper.stage_reason))
         if start_phase_s is None and stepper.tracking:
             start_phase_s = elapsed
         if probe_end_s is None and cfg.method == "wls" and source.initialised:
