@@ -236,7 +236,7 @@ def main() -> int:
     run_dir, record_dir = out / "stack", out / "recordings"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     plan = make_plan(DEFAULT_COMPOSE, endpoint, "sim", run_dir, record_dir, task="3d", clock="wall", dlo="test",
-                     **features_variables(False))
+                     **features_variables())
     print(f"stack on {endpoint}, run in {out}", flush=True)
     trials: list[Trial] = []
     start_detached(plan)

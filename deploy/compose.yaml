@@ -1,10 +1,12 @@
 # The dlo stack, described once. Two ways to run the same file:
 #
-#   dlo up [--task 2d] [--clock wall|sim] [--vision] [--record-dir DIR]   local processes, supervised (dlo down stops them)
+#   dlo up [--task 2d] [--clock wall|sim] [--features vision [--cameras 2]] [--record-dir DIR]
+#                                                                        local processes, supervised (dlo down stops them)
 #   docker compose -f deploy/compose.yaml up --build                     one container per service
 #
 # Vision in the loop (profile "vision": robot_io renders camera frames, `dlo vision` turns them into feature
-# positions, the controller follows those instead of the twin's ground truth). `dlo up --vision` sets all three:
+# positions, the controller follows those instead of the twin's ground truth). `dlo up --features vision` sets all
+# three (and --cameras 2, 3d: DLO_CAMERAS=2, the twin's front and side views, fused by `dlo vision`):
 #   COMPOSE_PROFILES=vision DLO_CAMERA_FLAG=--camera DLO_FEATURES=vision docker compose -f deploy/compose.yaml up --build
 #
 # Variables (${NAME:-default}, as Docker Compose interpolates them; `dlo up` sets them from its options):
@@ -15,6 +17,7 @@
 #   DLO_FEATURES    twin (ground truth) | vision           DLO_CAMERA_FLAG  --no-camera | --camera (robot_io frames)
 #   DLO_REALTIME    1: robot_io, estimator and controller ask for SCHED_FIFO and (4+ cores) a core each; in Docker
 #                   that needs `cap_add: [SYS_NICE]` and `ulimits: {rtprio: 99}` on those services
+#   DLO_CAMERAS     1 | 2 (3d, vision: front and side views)
 #
 #   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): every service then loads
 #                   DLO_CREDENTIALS/<DLO_ROLE>/zenoh.json5 (TLS, its role's password) and is a client of the router
@@ -71,7 +74,7 @@ services:
     <<: *dlo-image
     environment: {<<: *dlo-env, DLO_ROLE: robot_io}
     command: ["dlo", "robot-io", "--backend", "twin", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
-              "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}"]
+              "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}", "--cameras", "${DLO_CAMERAS:-1}"]
     depends_on: [router, recorder]
     restart: "no"
     x-dlo: {ready: alive, on_failure: stop}
@@ -81,7 +84,7 @@ services:
   vision:
     <<: *dlo-image
     environment: {<<: *dlo-env, DLO_ROLE: vision}
-    command: ["dlo", "vision", "--source", "bus", "--task", "${DLO_TASK:-2d}"]
+    command: ["dlo", "vision", "--source", "bus", "--task", "${DLO_TASK:-2d}", "--cameras", "${DLO_CAMERAS:-1}"]
     profiles: [vision]
     depends_on: [router, recorder]
     restart: on-failure:3

@@ -1,4 +1,4 @@
-"""`dlo up --vision`: the compose profile "vision", and vision in the loop end to end over a real router.
+"""`dlo up --features vision`: the compose profile "vision", and vision in the loop end to end over a real router.
 
 In sim clock a goal from `dlo goals make` must succeed with the controller following vision's features,
 each tick acting on the features vision found in the frame of the very step the robot is at.
@@ -13,28 +13,33 @@ import pytest
 
 from conftest import free_port
 from services.launcher.compose import DEFAULT_COMPOSE, load_plan
-from services.launcher.stack import features_variables
+from services.launcher.stack import StackError, features_variables
 from services.recorder.reader import read_messages
 from test_end_to_end import dlo, start_goals_make
 
 
-def compose_env(vision: bool) -> dict[str, str]:
-    v = features_variables(vision)
-    return {"COMPOSE_PROFILES": v["profiles"], "DLO_FEATURES": v["features"], "DLO_CAMERA_FLAG": v["camera_flag"]}
+def compose_env(features: str, cameras: int = 1) -> dict[str, str]:
+    v = features_variables(features, cameras)
+    return {"COMPOSE_PROFILES": v["profiles"], "DLO_FEATURES": v["features"], "DLO_CAMERA_FLAG": v["camera_flag"],
+            "DLO_CAMERAS": v["cameras"]}
 
 
 def test_the_vision_profile_adds_vision_and_switches_camera_and_features():
-    with_vision = {p.name: p for p in load_plan(DEFAULT_COMPOSE, compose_env(True))}
+    with_vision = {p.name: p for p in load_plan(DEFAULT_COMPOSE, compose_env("vision"))}
     assert list(with_vision) == ["router", "recorder", "robot_io", "vision", "estimator", "controller"]
     assert with_vision["vision"].command[:3] == ["dlo", "vision", "--source"]
-    assert with_vision["robot_io"].command[-1] == "--camera"
+    assert with_vision["robot_io"].command[-3:] == ["--camera", "--cameras", "1"]
     assert with_vision["controller"].command[-2:] == ["--features", "vision"]
     assert with_vision["vision"].supervision.ready == "alive"
-    for env in (compose_env(False), {}):  # without the profile (and with Docker's defaults): ground truth, no frames
+    two = {p.name: p for p in load_plan(DEFAULT_COMPOSE, compose_env("vision", 2))}  # robot_io renders, vision fuses
+    assert two["robot_io"].command[-3:] == ["--camera", "--cameras", "2"] and two["vision"].command[-2:] == ["--cameras", "2"]
+    for env in (compose_env("twin"), {}):  # without the profile (and with Docker's defaults): ground truth, no frames
         plain = {p.name: p for p in load_plan(DEFAULT_COMPOSE, env)}
         assert "vision" not in plain
-        assert plain["robot_io"].command[-1] == "--no-camera"
+        assert plain["robot_io"].command[-3:] == ["--no-camera", "--cameras", "1"]
         assert plain["controller"].command[-2:] == ["--features", "twin"]
+    with pytest.raises(StackError, match="--cameras is for --features vision"):
+        features_variables("twin", 2)
     assert "vision" in [p.name for p in load_plan(DEFAULT_COMPOSE, {"COMPOSE_PROFILES": "*"})]
 
 
@@ -50,7 +55,7 @@ def test_with_vision_in_the_loop_a_goal_from_goals_make_succeeds(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     goals, run_dir, rec = tmp_path / "goals.json", tmp_path / "run", tmp_path / "rec"
     maker = start_goals_make(goals)
-    up = dlo("up", "--task", "2d", "--clock", "sim", "--vision", "--run-dir", str(run_dir), "--record-dir", str(rec),
+    up = dlo("up", "--task", "2d", "--clock", "sim", "--features", "vision", "--run-dir", str(run_dir), "--record-dir", str(rec),
              endpoint=endpoint)
     try:
         assert up.returncode == 0, up.stdout + up.stderr

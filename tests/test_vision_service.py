@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from schemas import keys
-from schemas.messages import EndEffectorState, FeaturePositions
-from services.vision.twin_camera import TwinCamera
+from schemas.messages import EndEffectorState, FeaturePositions, ServiceHealth
+from services.robot_io.twin import TwinConfig, TwinRobot, resolve_one
+from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 from tests.conftest import dlo_process, stop_process
 from tests.test_vision_twin import twin2d  # noqa: F401 - the fixture
 
@@ -65,6 +66,65 @@ def test_vision_service_publishes_ordered_features_and_answers_bad_frames(router
         got = answer_to(bus, out, garbage, lambda f: not f.valid and "rejected" in f.reason)
         assert got.positions == []
         assert proc.poll() is None, "a bad frame must not stop the service"
+    finally:
+        code = stop_process(proc)
+        output = proc.stdout.read().decode(errors="replace")
+    assert code == 0, output
+
+
+@pytest.fixture
+def twin3d():
+    robot = TwinRobot(TwinConfig(task="3d", dlo=resolve_one("test")))
+    robot.connect()
+    yield robot
+    robot.disconnect()
+
+
+def test_vision_service_fuses_the_frames_of_two_cameras_of_each_instant(router, bus, twin3d):
+    """`dlo vision --cameras 2`: the front and side frames of one instant, a pipeline each, fused; a camera whose
+    frame is unusable or missing leaves the instant to the other one, and the health says so."""
+    proc = dlo_process("vision", "--connect", router, "--task", "3d", "--cameras", "2",
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        out = bus.latest(keys.FEATURES_VISION)
+        health = bus.latest(keys.health_key("vision", bus.rig), model=ServiceHealth)
+        camera = TwinCamera(twin3d, TwinCameraConfig().with_cameras("3d", 2))
+        state_pub, frame_pub = bus.publisher(keys.ROBOT_STATE), bus.publisher(keys.CAMERA_FRAME)
+        r_dot = np.array([0.02, 0.0, 0.01, 0.0, 0.1, 0.0, -0.02, 0.0, 0.0, 0.0, -0.1, 0.0])
+
+        def step_answer(step, frames, fresh_capture=False):
+            s = twin3d.get_state()
+            state = EndEffectorState(task="3d", seq=step, step=step, ends_pos=s.ends_pos.tolist(),
+                                     ends_quat=s.ends_quat.tolist(), r_dot_applied=r_dot.tolist())
+
+            def publish():
+                state_pub.put(state)
+                for f in frames:
+                    frame_pub.put(f.model_copy(update={"capture_ns": time.time_ns()}) if fresh_capture else f)
+
+            got = answer_to(bus, out, publish,
+                            lambda f: f.step == step and not (f.reason or "").startswith("waiting for the position"))
+            assert got.valid, got.reason
+            error_m = np.linalg.norm(np.array(got.positions) - s.features, axis=1)
+            assert error_m.mean() < 0.005 and error_m.max() < 0.015, error_m
+            return got
+
+        for step in range(2):
+            twin3d.send_action(r_dot)
+            frames = camera.frame_messages(seq=step, step=step)
+            assert [f.camera for f in frames] == ["front", "side"] and frames[0].capture_ns == frames[1].capture_ns
+            got = step_answer(step, frames)
+            assert got.capture_ns == frames[0].capture_ns and len(got.positions[0]) == 3
+
+        twin3d.send_action(r_dot)
+        front, side = camera.frame_messages(seq=2, step=2)
+        broken = front.model_copy(update={"data_b64": base64.b64encode(b"not an image").decode()})
+        step_answer(2, [broken, side])  # the side camera alone carries this instant
+        # the side camera stops: after 0.5 s of front frames without it, the front one alone, and health says why
+        twin3d.send_action(r_dot)
+        step_answer(3, camera.frame_messages(seq=3, step=3)[:1], fresh_capture=True)
+        assert health.wait_for(lambda h: h.state == "degraded" and "no frame of camera side" in h.detail, 5.0)
+        assert proc.poll() is None
     finally:
         code = stop_process(proc)
         output = proc.stdout.read().decode(errors="replace")

@@ -12,9 +12,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from services.vision.frames import decode_frame
-from services.vision.fusion import fuse_views
-from services.vision.render import CameraSetup
-from services.vision.pipeline import Result, VisionConfig, VisionPipeline
+from services.vision.fusion import CameraViews
+from services.vision.pipeline import Result, VisionConfig
 from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 
 
@@ -45,23 +44,18 @@ def predicted_motion(jacobian: np.ndarray | None, targets: list[int], m: int, l:
 class VisionLoop:
     def __init__(self, robot, config: VisionLoopConfig | None = None):
         self.config = cfg = config or VisionLoopConfig()
-        camera = cfg.camera
-        if cfg.cameras > 1:
-            camera = camera.model_copy(update={"extra_cameras": [CameraSetup.side_for_task(robot.task.name)]})
-        self.camera = TwinCamera(robot, camera)
+        self.camera = TwinCamera(robot, cfg.camera.with_cameras(robot.task.name, cfg.cameras))
         vision = cfg.vision or VisionConfig(task=robot.task.name, features=len(robot.feature_s_m))
-        self.pipelines = [VisionPipeline(vision) for _ in range(cfg.cameras)]
+        self.views = CameraViews(vision)
         self.frames = self.valid = self.with_predicted = 0
 
     def look(self, state, motion_m: np.ndarray | None = None) -> Result:
         """The features of the twin's current state as vision sees them; `state`: its get_state()."""
         ends = np.asarray(state.ends_pos, float)
-        results = []
-        for pipeline, frame in zip(self.pipelines, self.camera.render_views(len(self.pipelines))):
-            if self.config.bus_encoding:
-                frame = decode_frame(self.camera.frame_message(seq=self.frames, frame=frame))
-            results.append(pipeline.process(frame, ends=ends, motion_m=motion_m))
-        result = results[0] if len(results) == 1 else fuse_views(results)
+        frames = self.camera.render_views(self.config.cameras)
+        if self.config.bus_encoding:
+            frames = [decode_frame(self.camera.frame_message(seq=self.frames, frame=f)) for f in frames]
+        result = self.views.process(frames, ends=ends, motion_m=motion_m)
         self.frames += 1
         self.valid += result.valid
         self.with_predicted += bool(result.valid and result.predicted.any())

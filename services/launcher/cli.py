@@ -24,16 +24,26 @@ from services.options import bus_options
 
 compose_option = click.option("--compose", "compose_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
                               default=DEFAULT_COMPOSE, show_default=False, help="Stack description (default deploy/compose.yaml).")
-vision_option = click.option("--vision", is_flag=True,
-                              help="Vision in the loop: robot_io renders camera frames, `dlo vision` detects the markers "
-                                   "and the controller follows its features instead of the twin's ground truth "
-                                   "(compose profile \"vision\").")
+features_option = click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin",
+                               show_default=True,
+                               help="vision: vision in the loop, robot_io renders camera frames, `dlo vision` detects the "
+                                    "markers and the controller follows its features instead of the twin's ground truth "
+                                    "(compose profile \"vision\").")
+cameras_option = click.option("--cameras", type=click.IntRange(1, 2), default=1, show_default=True,
+                              help="--features vision, 3d: 2 renders the side view too, and `dlo vision` fuses both.")
 run_dir_option = click.option("--run-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DLO_RUN_DIR", default=None,
                               help="State and logs of the stack (default ~/.local/state/dlo/<rig>-<host>-<port>).")
 
 
 def _run_dir(run_dir: Path | None, cfg: BusConfig) -> Path:
     return run_dir or default_run_dir(cfg.connect[0], cfg.rig)
+
+
+def _cameras(cameras: int, task: str) -> int:
+    if cameras > 1 and task != "3d":
+        raise click.BadParameter("--cameras 2 is for --task 3d (the side view of the hanging object)",
+                                 param_hint="--cameras")
+    return cameras
 
 
 def print_state(state: dict) -> None:
@@ -60,13 +70,15 @@ def print_state(state: dict) -> None:
               help="Give robot_io, the estimator and the controller real-time scheduling (SCHED_FIFO) and, with 4+ "
                    "cores, a core each (the other services keep to the rest); each one's log says what the system "
                    "allowed (`grep realtime RUN_DIR/logs/*.log`).")
-@vision_option
+@features_option
+@cameras_option
 @compose_option
 @run_dir_option
 @bus_options
-def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, vision, compose_path,
-       run_dir, bus_config: BusConfig):
-    """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with --vision).
+def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, features_source, cameras,
+       compose_path, run_dir, bus_config: BusConfig):
+    """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with
+    --features vision).
 
     The services and their order, readiness and restart policy come from deploy/compose.yaml (the same
     file Docker Compose runs). The router listens where --connect / DLO_CONNECT points, so two stacks
@@ -76,7 +88,8 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
     Examples:
       dlo up --task 2d                                 real time, on tcp/127.0.0.1:7447
       dlo up --task 2d --clock sim --record-dir runs/a
-      dlo up --task 2d --vision                        the controller follows the camera, not ground truth
+      dlo up --task 2d --features vision               the controller follows the camera, not ground truth
+      dlo up --task 3d --features vision --cameras 2   two cameras, fused
       dlo up --task 2d --realtime                      the loop at real-time priority (see its logs)
       dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
       dlo up --secure --connect tls/10.0.0.5:7447      TLS, passwords and access control per role
@@ -86,12 +99,13 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
     endpoint = bus_config.connect[0]
     try:
         security = security_variables(endpoint, run_dir, secure, insecure)
+        features = features_variables(features_source, _cameras(cameras, task))
     except StackError as e:
         click.echo(str(e), err=True)
         sys.exit(2)
     plan = make_plan(compose_path, endpoint, bus_config.rig, run_dir, record_dir,
-                     task=task, clock=clock, dlo=dlo_name, realtime="1" if realtime else "",
-                     **features_variables(vision), **security)
+                     task=task, clock=clock, dlo=dlo_name, realtime="1" if realtime else "", **features,
+                     **security)
     if foreground:
         stop = threading.Event()
         for s in (signal.SIGINT, signal.SIGTERM):
@@ -153,14 +167,15 @@ def _free_endpoint() -> str:
               show_default=True, help="Goals file, recordings and logs of the run.")
 @click.option("--connect", default=None, help="Endpoint of the demo's router (default: a free loopback port).")
 @click.option("--timeout-s", type=float, default=120.0, show_default=True, help="How long the goal may take, s.")
-@vision_option
+@features_option
+@cameras_option
 @compose_option
-def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, vision, compose_path):
+def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, features_source, cameras, compose_path):
     """The whole system once: up, a feasible goal, wait for success, report, down (< 3 minutes).
 
     \b
     1. `dlo goals make` draws a goal from the test object's own random motion (so it is feasible);
-    2. `dlo up` starts router, recorder, robot_io (twin), estimator and controller (with --vision: also
+    2. `dlo up` starts router, recorder, robot_io (twin), estimator and controller (with --features vision: also
        vision, and the controller follows the markers it sees in the twin's camera frames);
     3. `dlo goal send` puts the goal on the bus, `dlo goal wait` waits for its outcome;
     4. prints the final task error, the task time, the MCAP file of the run and a plot of it, then
@@ -169,8 +184,12 @@ def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, vision, compo
     \b
     Examples:
       dlo demo                                         real time, ground-truth features
-      dlo demo --vision --clock sim                    vision in the loop, lockstep
+      dlo demo --features vision --clock sim           vision in the loop, lockstep
     """
+    try:
+        features = features_variables(features_source, _cameras(cameras, task))
+    except StackError as e:
+        raise click.UsageError(str(e)) from None
     t0 = time.monotonic()
     out_dir = out_dir.resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -183,10 +202,11 @@ def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, vision, compo
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     run_dir = out_dir / "stack"
     plan = make_plan(compose_path, endpoint, "sim", run_dir, out_dir / "recordings", task=task, clock=clock, dlo=dlo_name,
-                     **features_variables(vision))
+                     **features)
     outcome, code = None, 1
     try:
-        say(f"starting the stack on {endpoint} (clock {clock}, features from {'vision' if vision else 'the twin'})")
+        say(f"starting the stack on {endpoint} (clock {clock}, features from "
+            f"{'vision, ' + str(cameras) + ' camera(s)' if features_source == 'vision' else 'the twin'})")
         print_state(start_detached(plan))
         made, _ = maker.communicate(timeout=120)
         if maker.returncode != 0:

@@ -24,12 +24,17 @@ def default_run_dir(endpoint: str, rig: str) -> Path:
     return base / f"{rig}-{host}-{port}"
 
 
-def features_variables(vision: bool) -> dict[str, str]:
+def features_variables(features: str = "twin", cameras: int = 1) -> dict[str, str]:
     """What deploy/compose.yaml needs for the controller to follow vision (profile "vision", camera frames
-    from robot_io) or the twin's ground truth: `profiles` and the DLO_ variables, for make_plan."""
-    if vision:
-        return {"profiles": "vision", "features": "vision", "camera_flag": "--camera"}
-    return {"profiles": "", "features": "twin", "camera_flag": "--no-camera"}
+    from robot_io, `cameras` of them fused by `dlo vision`) or the twin's ground truth: `profiles` and the
+    DLO_ variables, for make_plan; StackError for a combination that cannot run."""
+    if features not in ("twin", "vision"):
+        raise StackError(f"features come from the twin or vision, not {features!r}")
+    if cameras != 1 and features != "vision":
+        raise StackError("--cameras is for --features vision")
+    if features == "vision":
+        return {"profiles": "vision", "features": "vision", "camera_flag": "--camera", "cameras": str(cameras)}
+    return {"profiles": "", "features": "twin", "camera_flag": "--no-camera", "cameras": "1"}
 
 
 def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: bool) -> dict[str, str]:

@@ -28,6 +28,8 @@ TASK = click.Choice(list(TASKS))
               help="twin: also publish camera frames of each state on dlo/<rig>/camera/frame (for `dlo vision`).")
 @click.option("--camera-hz", type=click.FloatRange(min=0.1, max=60), default=10.0, show_default=True,
               help="camera frame rate in simulated time.")
+@click.option("--cameras", type=click.IntRange(1, 2), default=1, show_default=True,
+              help="with --camera, 3d: 2 adds the side view (above the front camera), each frame naming its camera.")
 @dlo_options(default="test")
 @click.option("--host", "hosts", multiple=True, help="ur5: IP of each arm, in end order (repeat for two arms).")
 @click.option("--table-frame", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
@@ -36,8 +38,8 @@ TASK = click.Choice(list(TASKS))
 @click.option("--ur5-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="ur5: JSON of UR5Config fields (limits, accelerations, watchdog, ...).")
 @realtime_option
-def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts, table_frame, dry_run, ur5_config,
-             realtime):
+def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dlo, hosts, table_frame, dry_run,
+             ur5_config, realtime):
     """Drive a robot from velocity commands on the bus and publish its state (and, on the twin, the
     ground-truth features).
 
@@ -47,6 +49,7 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts,
       dlo robot-io --task 3d --clock sim             twin in lockstep: one step per command
       dlo robot-io --task 2d --dlo train-3           another object; --dlo-seed 7 draws a new one
       dlo robot-io --task 2d --camera                also camera frames at 10 Hz, for `dlo vision`
+      dlo robot-io --task 3d --camera --cameras 2    front and side views, for `dlo vision --cameras 2`
       dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json   the real arm
       dlo robot-io --backend ur5 --task real2d --dry-run   shadow mode: logs each speedL, the twin moves
     Subscribes dlo/<rig>/robot/command; publishes dlo/<rig>/robot/state and dlo/<rig>/features/twin.
@@ -68,8 +71,11 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, dlo, hosts,
         except UR5SetupError as e:  # no robot, or the table file lacks what the task needs: exit 1, say why
             raise click.ClickException(str(e)) from None
         return
+    if cameras > 1 and (not camera or task != "3d"):
+        raise click.BadParameter("--cameras 2 is for --camera with --task 3d", param_hint="--cameras")
     robot = make_robot(backend, task, dlo=dlo, features=m)
-    serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz), bus_config, realtime=rt)
+    serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz, cameras=cameras), bus_config,
+          realtime=rt)
 
 
 @click.command()

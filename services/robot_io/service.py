@@ -59,6 +59,8 @@ class ServiceConfig(BaseModel):
     camera: bool = Field(False, description="twin: also publish camera frames of each state on CAMERA_FRAME "
                                             "(services/vision/publisher.py)")
     camera_hz: float = Field(10.0, gt=0, le=60.0, description="camera frame rate in simulated time, Hz")
+    cameras: int = Field(1, ge=1, le=2, description="twin, 3d: 2 also renders the side view of each state "
+                                                    "(CameraSetup.side_for_task), for `dlo vision --cameras 2`")
     home_servo: PoseServo = Field(default_factory=PoseServo, description="`dlo robot home`: gain and speed bounds")
     home_timeout_s: float = Field(60.0, gt=0, description="`dlo robot home` fails after this long of motion, s")
     home_done_m: float = Field(0.002, gt=0, description="home is reached with every end within this, m ...")
@@ -114,7 +116,7 @@ class RobotIO:
                 raise ValueError(f"--camera renders the twin; backend {robot.name} has no simulated scene")
             from services.vision.publisher import CameraPublisher
 
-            self.camera = CameraPublisher(robot, self.bus, cfg.camera_hz)
+            self.camera = CameraPublisher(robot, self.bus, cfg.camera_hz, cameras=cfg.cameras)
 
     # ---- commands in ------------------------------------------------------------------------------------
     def _on_command(self, cmd: VelocityCommand) -> None:

@@ -52,6 +52,15 @@ class CameraSet(BaseModel):
     def load(cls, path: Path) -> "CameraSet":
         return cls.model_validate_json(Path(path).read_text())
 
+    @classmethod
+    def load_named(cls, path: Path) -> "CameraSet":
+        """A file of several cameras; ValueError for a file of one camera without a name."""
+        text = Path(path).read_text()
+        if '"cameras"' not in text:
+            raise ValueError(f"{path} holds one camera's calibration without a name; several cameras need a file "
+                             f"of named ones (`dlo calibrate --camera NAME --out OTHER.json`)")
+        return cls.model_validate_json(text)
+
     def with_camera(self, name: str, calib: Calibration) -> "CameraSet":
         return CameraSet(cameras={**self.cameras, name: calib})
 
@@ -77,12 +86,7 @@ def load_calibration(path: Path, camera: str | None = None) -> Calibration:
 def save_camera(path: Path, name: str, calib: Calibration) -> CameraSet:
     """Add (or replace) camera `name` in the file of several cameras at `path` (made if missing)."""
     path = Path(path)
-    current = CameraSet()
-    if path.exists():
-        text = path.read_text()
-        if '"cameras"' not in text:
-            raise ValueError(f"{path} holds one camera's calibration without a name; write the named ones to another file")
-        current = CameraSet.model_validate_json(text)
+    current = CameraSet.load_named(path) if path.exists() else CameraSet()
     cams = current.with_camera(name, calib)
     cams.save(path)
     return cams

@@ -17,9 +17,8 @@ import numpy as np
 from tqdm import tqdm
 
 from services.vision.frames import decode_frame
-from services.vision.fusion import fuse_views
-from services.vision.render import CameraSetup
-from services.vision.pipeline import VisionConfig, VisionPipeline
+from services.vision.fusion import CameraViews
+from services.vision.pipeline import VisionConfig
 from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 
 
@@ -39,12 +38,8 @@ def run_check(task: str = "2d", dlo: str = "test", dlo_seed: int | None = None, 
     robot = TwinRobot(TwinConfig(task=task, dlo=resolve_one(dlo, dlo_seed)))
     robot.connect()
     try:
-        camera = camera or TwinCameraConfig(seed=seed)
-        if cameras > 1:
-            camera = camera.model_copy(update={"extra_cameras": [CameraSetup.side_for_task(task)][: cameras - 1]})
-        cam = TwinCamera(robot, camera)
-        pipes = [VisionPipeline(vision or VisionConfig(task=task, features=robot.config.features))
-                 for _ in range(cameras)]
+        cam = TwinCamera(robot, (camera or TwinCameraConfig(seed=seed)).with_cameras(task, cameras))
+        views = CameraViews(vision or VisionConfig(task=task, features=robot.config.features))
         motion = RandomMotion(robot.task, robot.config.dlo.length_m, np.random.default_rng(seed))
         errors, predicted, reasons, predicted_why = [], [], Counter(), Counter()
         render_ms, codec_ms, core_ms = [], [], []
@@ -53,13 +48,12 @@ def run_check(task: str = "2d", dlo: str = "test", dlo_seed: int | None = None, 
             if robot.send_action(motion.next(before.ends_pos, before.ends_quat), 0.1).clipped:
                 motion.reject()
             t0 = time.perf_counter()
-            views = cam.render_views(cameras)
+            rendered = cam.render_views(cameras)
             t1 = time.perf_counter()
-            decoded = [decode_frame(cam.frame_message(seq=k, step=k, frame=f)) for f in views]
+            decoded = [decode_frame(cam.frame_message(seq=k, step=k, frame=f)) for f in rendered]
             t2 = time.perf_counter()
             state = robot.get_state()
-            results = [p.process(f, ends=state.ends_pos) for p, f in zip(pipes, decoded)]
-            result = results[0] if cameras == 1 else fuse_views(results)
+            result = views.process(decoded, ends=state.ends_pos)
             render_ms.append((t1 - t0) * 1e3)
             codec_ms.append((t2 - t1) * 1e3)
             core_ms.append(sum(result.ms.values()))

@@ -51,10 +51,15 @@ def _ends(text: str | None) -> np.ndarray | None:
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON with VisionConfig fields (detector colours, tracker margins); flags win.")
 @click.option("--camera", "camera_name", default=None,
-              help="which camera of a --calib file of several (from `dlo calibrate --camera NAME`) this one is.")
+              help="which camera this one is: its calibration in a --calib file of several (from `dlo calibrate "
+                   "--camera NAME`); on the bus, only that camera's frames (CameraFrame.camera) are taken.")
+@click.option("--cameras", type=click.IntRange(1, 4), default=1, show_default=True,
+              help="bus: fuse the frames of this many cameras of each instant (3d, robot-io --cameras 2: front and "
+                   "side), each camera its own pipeline; with --calib, a file of several cameras, by name.")
 @bus_options
 @click.pass_context
-def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, config_path, camera_name, bus_config):
+def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, config_path, camera_name, cameras,
+           bus_config):
     """Feature positions from camera frames: detect the coloured markers (HSV segmentation, morphology,
     contours, sub-pixel moments), order them from grasped end 0 and keep that order from frame to frame,
     back-project them to the world (table plane in 2D, depth image in 3D) and publish them on
@@ -64,6 +69,7 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
     \b
     Examples:
       dlo vision --task 2d                                  frames from the twin (robot-io --camera)
+      dlo vision --task 3d --cameras 2                      the twin's front and side views, fused
       dlo vision --source device:0 --calib calib.json       a USB camera over the table
       dlo vision --source 'file:frames/*.png' --calib calib.json --ends '0.3,0,0;0.8,0,0'
       dlo vision check --task 2d --dlo test --frames 50      accuracy against the twin's ground truth
@@ -71,7 +77,7 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
     if ctx.invoked_subcommand is not None:
         return
     from services.bus.lifecycle import setup_logging
-    from services.vision.calibration import load_calibration
+    from services.vision.calibration import CameraSet, load_calibration
     from services.vision.pipeline import VisionConfig
     from services.vision.service import run
     from services.vision.sources import parse_source
@@ -87,7 +93,15 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
         data["marker_radius_m"] = marker_radius_mm / 1000
     config = VisionConfig.model_validate(data)
     try:
-        run(spec, bus_config, config, load_calibration(calib, camera_name) if calib else None, _ends(ends), fps)
+        if cameras > 1 and camera_name:
+            raise ValueError("--camera NAME takes one camera's frames; --cameras N fuses several: give one of them")
+        if calib is None:
+            calibration = None
+        elif cameras > 1:
+            calibration = CameraSet.load_named(calib)
+        else:
+            calibration = load_calibration(calib, camera_name)
+        run(spec, bus_config, config, calibration, _ends(ends), fps, cameras, camera_name)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
 

@@ -29,9 +29,10 @@ class Frame:
     sim_time_s: float | None = None
     stamp_ns: int | None = None
     capture_ns: int | None = None  # when the camera took it, ns since the Unix epoch
+    camera_name: str = "top"  # which camera of the rig (CameraFrame.camera)
 
 
-def encode_frame(frame: Frame, *, encoding: str = "jpeg", jpeg_quality: int = 90, camera_name: str = "top") -> CameraFrame:
+def encode_frame(frame: Frame, *, encoding: str = "jpeg", jpeg_quality: int = 90) -> CameraFrame:
     cam = frame.camera
     params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if encoding == "jpeg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
     ok, data = cv2.imencode(".jpg" if encoding == "jpeg" else ".png", frame.bgr, params)
@@ -46,7 +47,7 @@ def encode_frame(frame: Frame, *, encoding: str = "jpeg", jpeg_quality: int = 90
         depth_b64 = base64.b64encode(png.tobytes()).decode()
     extra = {"stamp_ns": frame.stamp_ns} if frame.stamp_ns is not None else {}
     return CameraFrame(
-        seq=frame.seq, camera=camera_name, width=cam.width, height=cam.height, encoding=encoding,
+        seq=frame.seq, camera=frame.camera_name, width=cam.width, height=cam.height, encoding=encoding,
         data_b64=base64.b64encode(data.tobytes()).decode(), depth_b64=depth_b64, depth_scale_m=DEPTH_SCALE_M,
         intrinsics=cam.K.tolist(), distortion=cam.distortion.tolist(), world_from_camera=cam.world_from_camera.tolist(),
         step=frame.step, sim_time_s=frame.sim_time_s, plane_z_m=frame.plane_z_m,
@@ -68,4 +69,4 @@ def decode_frame(msg: CameraFrame) -> Frame:
                       width=msg.width, height=msg.height, distortion=np.asarray(msg.distortion, float))
     return Frame(bgr=bgr, camera=cam, depth_m=depth, plane_z_m=msg.plane_z_m, marker_radius_m=msg.marker_radius_m,
                  seq=msg.seq, step=msg.step,
-                 sim_time_s=msg.sim_time_s, stamp_ns=msg.stamp_ns, capture_ns=msg.capture_ns)
+                 sim_time_s=msg.sim_time_s, stamp_ns=msg.stamp_ns, capture_ns=msg.capture_ns, camera_name=msg.camera)

@@ -4,13 +4,27 @@ Each view has its own pipeline and tracker (services/vision/pipeline.py); a feat
 marker in any view is taken from the views that see it, weighted by their confidence; a feature no view
 sees is the confidence-weighted mean of the views' predictions, and stays flagged as predicted. A marker
 one camera loses behind the object itself is usually in plain sight of a camera beside it.
+
+`CameraViews` is the one way frames become features: `dlo vision` (on the bus), `dlo eval --features vision`
+and `dlo vision check` all hand it the frames of one instant, one camera or several.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from services.vision.pipeline import Result
+from services.vision.frames import Frame
+from services.vision.pipeline import Result, VisionConfig, VisionPipeline
+
+
+@dataclass(frozen=True)
+class Unusable:
+    """A camera's frame of this instant that cannot be used (it does not decode, does not fit its calibration)."""
+
+    camera_name: str
+    reason: str
 
 
 def fuse_views(results: list[Result]) -> Result:
@@ -31,3 +45,32 @@ def fuse_views(results: list[Result]) -> Result:
     positions = (w[:, :, None] * x).sum(axis=0) / w.sum(axis=0)[:, None]
     confidence = np.where(use, conf, 0.0).max(axis=0)
     return Result(positions, confidence, reasons, blobs, ms, ~any_seen)
+
+
+class CameraViews:
+    """A pipeline per camera, by name (each keeps its own order from frame to frame), and their results fused."""
+
+    def __init__(self, config: VisionConfig):
+        self.config = config
+        self.pipelines: dict[str, VisionPipeline] = {}
+
+    def process(self, frames: list[Frame | Unusable], ends: np.ndarray | None = None,
+                motion_m: np.ndarray | None = None) -> Result:
+        """The features of one instant from each camera's frame of it (VisionPipeline.process: `ends`,
+        `motion_m`), fused in camera-name order when there are several."""
+        results = []
+        for frame in sorted(frames, key=lambda f: f.camera_name):
+            if frame.camera_name not in self.pipelines:
+                self.pipelines[frame.camera_name] = VisionPipeline(self.config)
+            pipeline = self.pipelines[frame.camera_name]
+            if isinstance(frame, Unusable):
+                pipeline.tracker.miss()
+                results.append(Result(None, None, frame.reason))
+            else:
+                results.append(pipeline.process(frame, ends, motion_m))
+        return results[0] if len(results) == 1 else fuse_views(results)
+
+    def miss(self) -> None:
+        """An instant without usable frames: every camera's prediction runs on (VisionPipeline's tracker.miss)."""
+        for pipeline in self.pipelines.values():
+            pipeline.tracker.miss()

@@ -27,6 +27,7 @@ TINY_SHIFT_PX = (0.5, -0.5)
 class CameraSetup(BaseModel):
     """A rendered camera: image size, field of view, where it stands and looks, and how it varies."""
 
+    name: str = Field("top", min_length=1, max_length=50, description="the camera's name on the bus (CameraFrame.camera)")
     width: int = Field(640, ge=16, le=4096, description="px")
     height: int = Field(480, ge=16, le=4096, description="px")
     vertical_fov_deg: float = Field(50.0, gt=1, lt=170, description="vertical field of view, degrees")
@@ -45,7 +46,7 @@ class CameraSetup(BaseModel):
         """2D: a camera about 1.45 m above the table, tilted 8 degrees, seeing about 1.35 x 1.0 m of it.
         3D: an RGB-D camera 1.6 m in front of the hanging object, looking slightly down."""
         if task == "3d":
-            values = dict(eye_m=(0.0, -1.6, 1.25), target_m=(0.0, 0.0, 0.8), up=(0.0, 0.0, 1.0),
+            values = dict(name="front", eye_m=(0.0, -1.6, 1.25), target_m=(0.0, 0.0, 0.8), up=(0.0, 0.0, 1.0),
                           vertical_fov_deg=48.0, depth=True)
         else:
             values = {}
@@ -58,7 +59,7 @@ class CameraSetup(BaseModel):
         (the object swinging toward it) stand apart in this one."""
         if task != "3d":
             raise ValueError(f"a second camera view is for the 3d task, not {task}")
-        values = dict(eye_m=(0.35, -0.95, 1.85), target_m=(0.0, 0.0, 0.8), up=(0.0, 0.0, 1.0),
+        values = dict(name="side", eye_m=(0.35, -0.95, 1.85), target_m=(0.0, 0.0, 0.8), up=(0.0, 0.0, 1.0),
                       vertical_fov_deg=48.0, depth=True)
         return cls(**{**values, **overrides})
 

@@ -3,6 +3,7 @@
     camera = TwinCamera(robot)                 # robot: a connected TwinRobot
     frame = camera.render()                    # services.vision.frames.Frame (BGR, depth in 3D, camera)
     msg = camera.frame_message(seq=0, step=3)  # a CameraFrame for the bus
+    msgs = camera.frame_messages(seq=0, step=3)  # one of each camera (extra_cameras), of the same instant
 
 2D: a calibrated RGB camera above the table; 3D: an RGB-D camera in front of the hanging object. The
 object gets a cable colour, red spherical markers at its features, a gripper at each end, a textured
@@ -35,6 +36,14 @@ class TwinCameraConfig(BaseModel):
     jpeg_quality: int = Field(90, ge=10, le=100)
     seed: int = Field(0, description="lighting and sensor noise draws")
 
+    def with_cameras(self, task: str, cameras: int) -> "TwinCameraConfig":
+        """These cameras, or for `cameras` 2 (3d) the task's camera and the side view (CameraSetup.side_for_task)."""
+        if cameras == 1:
+            return self
+        if cameras != 2:
+            raise ValueError(f"the twin renders 1 or 2 cameras, not {cameras}")
+        return self.model_copy(update={"extra_cameras": [CameraSetup.side_for_task(task)]})
+
 
 def _scenery(client: int, exclude: int) -> list[int]:
     """Bodies that are only drawn: static (mass 0) and without collision shapes (moving them moves nothing)."""
@@ -58,6 +67,9 @@ class TwinCamera:
         self.rng = np.random.default_rng(self.config.seed)
         planes = [table_plane(3.0, 0.0)] + ([wall_plane()] if robot.task.l == 3 else [])
         self.setups = [self.setup, *self.config.extra_cameras]
+        names = [setup.name for setup in self.setups]
+        if len(set(names)) != len(names):
+            raise ValueError(f"the twin's cameras need distinct names (CameraSetup.name), got {names}")
         self.backdrops = [Backdrop(setup.model(), planes) for setup in self.setups]
         self.backdrop = self.backdrops[0]
         self._dressed_chain = None
@@ -98,15 +110,18 @@ class TwinCamera:
         captured_ns = time.time_ns()  # the twin's shutter: the state drawn is the state now
         plane = float(np.mean(features[:, 2])) if robot.task.l == 2 else None
         frames = []
-        for renderer in self.renderers[:count]:
+        for setup, renderer in zip(self.setups, self.renderers[:count]):
             img = renderer.render(self.rng)
             frames.append(Frame(bgr=img.bgr, camera=renderer.camera, depth_m=img.depth_m, plane_z_m=plane,
                                 marker_radius_m=self.marker_radius_m, sim_time_s=state.sim_time_s,
-                                capture_ns=captured_ns))
+                                capture_ns=captured_ns, camera_name=setup.name))
         return frames
 
     def frame_message(self, seq: int, step: int | None = None, frame: Frame | None = None) -> CameraFrame:
         frame = frame or self.render()
         frame.seq, frame.step = seq, step
-        return encode_frame(frame, encoding=self.config.encoding, jpeg_quality=self.config.jpeg_quality,
-                            camera_name="front" if self.robot.task.l == 3 else "top")
+        return encode_frame(frame, encoding=self.config.encoding, jpeg_quality=self.config.jpeg_quality)
+
+    def frame_messages(self, seq: int, step: int | None = None) -> list[CameraFrame]:
+        """A CameraFrame of every camera, all of the same instant (same capture_ns, step and seq)."""
+        return [self.frame_message(seq, step, frame) for frame in self.render_views()]
