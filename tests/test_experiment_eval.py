@@ -89,6 +89,24 @@ def test_wls_and_replay_run_without_a_model(goals_file, tmp_path):
     assert "no summary.json" in CliRunner().invoke(report_command, [str(tmp_path)]).output
 
 
+def test_resume_keeps_the_finished_cases_and_runs_the_others(goals_file, tmp_path):
+    args = ["--task", "2d", "--method", "replay", "--goals", str(goals_file), "--workers", "1", "--budget-s", "4"]
+    run_eval(*args, "--out", str(tmp_path / "whole"))
+    whole = read_cases(tmp_path / "whole")
+    out = tmp_path / "resumed"
+    out.mkdir()
+    kept = {**whole[0], "final_error_m": 0.123}  # marked: a kept case is taken as it is, not run again
+    (out / "cases.partial.jsonl").write_text(json.dumps(kept) + "\n" + json.dumps(whole[1])[:40])  # cut off
+    run_eval(*args, "--out", str(out), "--resume")
+    resumed = read_cases(out)
+    assert [c["index"] for c in resumed] == [0, 1]
+    timing = {"wall_s", "command_ms_mean", "command_ms_max"}
+    same = lambda a, b: {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}  # noqa: E731
+    assert resumed[0]["final_error_m"] == 0.123 and same(resumed[1], whole[1])  # the cut-off case ran again
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_cases"] == 1 and summary["cases"] == 2 and not (out / "cases.partial.jsonl").exists()
+
+
 def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):
     # updates at any error (in 3 s the error stays over the 10 cm the planar default waits for), and a step
     # cap other than the default: both must reach the services

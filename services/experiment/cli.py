@@ -127,11 +127,15 @@ def parameter_options(func):
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON with EvalConfig fields (controller, online, wls, replay, ...), or a run's summary.json (its "
                    "recorded parameters: `rerun_command` in every summary re-runs it so); the flags win.")
+@click.option("--resume", is_flag=True,
+              help="Keep the cases an interrupted run of this same command left in OUT/cases.partial.jsonl and run only "
+                   "the others (each case is independent; not with --sequence). The summary counts the kept ones as "
+                   "resumed_cases; its wall time is this run's.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, features_source,
                  cameras,
                  model_path, start_phase,
-                 crossing, approach, recovery, config_path, quiet, **params):
+                 crossing, approach, recovery, config_path, resume, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
     the object) for 30 s of sim time at 10 Hz, and score it the paper's way (success: final task error under 5 cm; averages over the successful cases).
 
@@ -184,12 +188,16 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     if gf.task != task:
         raise click.BadParameter(f"{goals_path} holds {gf.task} goals, not {task}", param_hint="--goals")
     indices = parse_cases(cases_text, len(gf.goals))
+    if resume and sequence:
+        raise click.BadParameter("--sequence carries each case into the next: it cannot resume", param_hint="--resume")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    finished = out_dir / "cases.partial.jsonl"  # each case as it ends: an interrupted run keeps what finished
+    kept = finished_cases(finished, indices) if resume else []
+    finished.write_text("".join(json.dumps(case) + "\n" for case in kept))
+    todo = [i for i in indices if i not in {case["index"] for case in kept}]
     started = time.perf_counter()
-    with tqdm(total=len(indices), unit="case", desc=f"{task} {method}", disable=quiet) as bar:
-        done = {"ok": 0}
-        out_dir.mkdir(parents=True, exist_ok=True)
-        finished = out_dir / "cases.partial.jsonl"  # each case as it ends: an interrupted run keeps what finished
-        finished.write_text("")
+    with tqdm(total=len(indices), initial=len(kept), unit="case", desc=f"{task} {method}", disable=quiet) as bar:
+        done = {"ok": sum(bool(case["success"]) for case in kept)}
 
         def on_case(case):
             with open(finished, "a") as f:
@@ -207,16 +215,19 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
             if ray_address and (sequence or via_bus):
                 raise click.BadParameter("--sequence and --via-bus run one case after the other here; --ray is for "
                                          "independent cases", param_hint="--ray")
-            if sequence:
-                cases = run_sequence(cfg, goals_path, indices, on_case)
+            if not todo:
+                cases = []
+            elif sequence:
+                cases = run_sequence(cfg, goals_path, todo, on_case)
             elif via_bus:
                 from services.experiment.bus_runner import run_cases_via_bus
 
-                cases = run_cases_via_bus(cfg, goals_path, indices, on_case, log_dir=out_dir / "logs")
+                cases = run_cases_via_bus(cfg, goals_path, todo, on_case, log_dir=out_dir / "logs")
             else:
-                cases = run_cases(cfg, goals_path, indices, workers, on_case, ray=ray_address)
+                cases = run_cases(cfg, goals_path, todo, workers, on_case, ray=ray_address)
         except (ValueError, FileNotFoundError) as e:
             raise click.ClickException(str(e)) from None
+    cases = sorted(kept + list(cases), key=lambda case: case["index"])
     wall = time.perf_counter() - started
     samples, version = offline_model(cfg)
     summary = summarize(cases, task=task, method=method, offline_samples=samples, model_version=version,
@@ -224,13 +235,29 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
                         workers=1 if via_bus or sequence else workers, sequence=sequence, wall_time_s=round(wall, 1), goals=str(goals_path),
                         object=gf.object.name, command=shlex.join(["dlo", "eval", *sys.argv[2:]]),
                         rerun_command=rerun_command(task, method, goals_path, cases_text, sequence, via_bus, out_dir),
-                        parameters=json.loads(cfg.model_dump_json()))
+                        parameters=json.loads(cfg.model_dump_json()), **({"resumed_cases": len(kept)} if resume else {}))
     write_outputs(out_dir, cases, summary)
     finished.unlink(missing_ok=True)
     err, t = summary["avg_task_error_cm"], summary["avg_task_time_s"]
     click.echo(f"{out_dir}: {summary['successes']}/{summary['cases']} succeeded, average task error "
                f"{'-' if err is None else format(err, '.3f')} cm, average task time "
                f"{'-' if t is None else format(t, '.2f')} s, {wall:.0f} s wall")
+
+
+def finished_cases(path: Path, indices: list[int]) -> list[dict]:
+    """The cases of `indices` a run has written to its cases.partial.jsonl (none when there is no such file);
+    a line cut off by the interruption is left out, to be run again."""
+    if not path.exists():
+        return []
+    wanted, kept = set(indices), {}
+    for line in path.read_text().splitlines():
+        try:
+            case = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(case, dict) and case.get("index") in wanted:
+            kept[case["index"]] = case
+    return list(kept.values())
 
 
 def rerun_command(task: str, method: str, goals_path: Path, cases_text: str | None, sequence: bool, via_bus: bool,
