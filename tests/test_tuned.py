@@ -30,7 +30,7 @@ def test_eval_defaults_are_the_reported_settings_of_the_task(task, planar):
     ours = EvalConfig.build(task, "ours")
     assert ours.controller.start.enabled is planar and ours.controller.refusals.enabled
     assert ours.controller.online_below_m == (0.1 if planar else None)
-    assert ours.controller.law.pinv_damping == (0.0 if planar else 0.05)
+    assert ours.controller.law.pinv_damping == (0.0 if planar else 0.02)
     assert ours.online.enabled and ours.online.eta2 == (50.0 if planar else 200.0) and ours.online.max_step_gain == 0.1
     offline = EvalConfig.build(task, "ours-offline", controller={"law": {"alpha": 0.5}})
     assert not offline.online.enabled and not offline.controller.online
@@ -62,7 +62,7 @@ def run_controller_cli(monkeypatch, *args) -> object:
 
 def test_the_controller_service_starts_with_the_task_settings_and_flags_win(monkeypatch, tmp_path):
     cfg_3d = run_controller_cli(monkeypatch, "--task", "3d")
-    assert cfg_3d.law.pinv_damping == 0.05 and cfg_3d.online_below_m is None and cfg_3d.refusals.enabled
+    assert cfg_3d.law.pinv_damping == 0.02 and cfg_3d.online_below_m is None and cfg_3d.refusals.enabled
     cfg_2d = run_controller_cli(monkeypatch, "--task", "2d", "--no-start-phase")
     assert cfg_2d.online_below_m == 0.1 and cfg_2d.law.pinv_damping == 0.0 and not cfg_2d.start.enabled
     config = tmp_path / "c.json"

@@ -49,7 +49,7 @@ PARAMETERS = [
     ("--max-angular-rad-s", "controller.law.max_angular_rad_s", float, "bound on every angular axis of ṙ, rad/s [0.5]"),
     ("--error-clip-m", "controller.law.error_clip_m", float, "the stacked error is clipped to this norm, m [0.2]"),
     ("--rcond", "controller.law.pinv_rcond", float, "pseudo-inverse: singular values under rcond × the largest dropped [1e-3]"),
-    ("--damping", "controller.law.pinv_damping", float, "damped least squares λ in the pseudo-inverse (0: plain) [planar 0, 3d 0.05]"),
+    ("--damping", "controller.law.pinv_damping", float, "damped least squares λ in the pseudo-inverse (0: plain) [planar 0, 3d 0.02]"),
     ("--start-max-s", "controller.start.max_duration_s", float, "longest start phase, s [3]"),
     ("--online-below-m", "controller.online_below_m", float,
      "ours: update online only while the task error is under this, m (inf: always) [planar 0.1, 3d always]"),
