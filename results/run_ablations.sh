@@ -6,6 +6,7 @@
 # 3d-ours-online-near-goal: updates only within 10 cm of the goal, as in the planar tasks;
 # 3d-ours-no-damping:       the plain pseudo-inverse (no --damping);
 # 3d-ours-eta2-50:          the paper's simulation gain η2 = 50 instead of 200.
+# 3d-ours-damping0.05:      λ = 0.05 instead of 0.02 (issue 18's re-choice of the damping, see results/README.md).
 # The runs were made when the defaults were the paper's plain values; the flags that were implied then
 # (--max-step-gain 1, --online-below-m inf, --damping 0, --eta2 50) are spelled out since the defaults
 # became the reported settings (services/tuned.py).
@@ -20,3 +21,4 @@ g3="--task 3d --goals results/goals-3d.json --workers 2 --quiet --method ours --
 .venv/bin/dlo eval $g3 --eta2 200 --damping 0.02 --online-below-m 0.1 --out results/ablations/3d-ours-online-near-goal
 .venv/bin/dlo eval $g3 --eta2 200 --damping 0 --out results/ablations/3d-ours-no-damping
 .venv/bin/dlo eval $g3 --damping 0.02 --eta2 50 --out results/ablations/3d-ours-eta2-50
+.venv/bin/dlo eval $g3 --eta2 200 --damping 0.05 --no-crossing --no-recovery --out results/ablations/3d-ours-damping0.05

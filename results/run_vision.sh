@@ -5,8 +5,7 @@
 # bus encoding and dlo vision's pipeline (tracking through occlusion, the prediction x̂ = x + Ĵ ṙ Δt), the
 # controller seeing those features; scored on the true shape. Same 100 goals (held-out object test-0), same
 # settings (the defaults of services/tuned.py), one camera. About 30 min per task with 2 free cores;
-# CASES=0-19 runs fewer goals. The committed 3D run predates the 3D damping default of 0.05 (it ran with 0.02,
-# recorded in its summary.json; `rerun_command` there reproduces it).
+# CASES=0-19 runs fewer goals.
 set -e
 for task in "$@"; do
   .venv/bin/dlo eval --task $task --method ours --goals results/goals-$task.json --workers 2 --quiet \
