@@ -16,6 +16,12 @@ g="--task 3d --goals $t/goals-3d.json --workers 2 --quiet --damping 0.02"
 .venv/bin/dlo eval $g --method ours --eta2 50 --max-step-gain 1 --out $t/3d-ours-paper
 .venv/bin/dlo eval $g --method ours --eta2 500 --max-step-gain 0.3 --out $t/3d-ours-eta500
 .venv/bin/dlo eval $g --method ours --eta2 200 --max-step-gain 0.1 --out $t/3d-ours-eta200
+# 3D damping, chosen again on these goals (their committed copy) with today's defaults (stuck recovery on):
+# λ = 0 / 0.02 / 0.05 reach 98 / 99 / 100 of 100 at 0.289 / 0.229 / 0.635 cm; 0.02 stays (results/README.md)
+g3="--task 3d --goals results/tuning/goals-3d.json --workers 2 --quiet --method ours --eta2 200 --max-step-gain 0.1"
+for damping in 0 0.02 0.05; do
+  .venv/bin/dlo eval $g3 --damping $damping --out results/tuning/3d-ours-damping$damping
+done
 g="--task 2d --goals $t/goals-2d.json --workers 2 --quiet --method ours --max-step-gain 0.1 --online-below-m 0.1"
 .venv/bin/dlo eval $g --out $t/2d-ours-eta50
 .venv/bin/dlo eval $g --eta2 200 --out $t/2d-ours-eta200
