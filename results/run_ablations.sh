@@ -17,6 +17,8 @@ g="--task 2d --goals results/goals-2d.json --workers 2 --quiet"
 .venv/bin/dlo eval $g --method ours --max-step-gain 0.1 --online-below-m 0.1 --no-start-phase --out results/ablations/2d-ours-no-start
 .venv/bin/dlo eval $g --method ours-offline --no-start-phase --out results/ablations/2d-ours-offline-no-start
 .venv/bin/dlo eval $g --method wls --no-start-phase --out results/ablations/2d-wls-no-start
+# the paper's plain update law (no step cap), everything else as reported (the defaults of services/tuned.py)
+.venv/bin/dlo eval --task 2d --goals results/goals-2d.json --workers 2 --quiet --method ours --max-step-gain inf --out results/ablations/2d-ours-plain-update
 g3="--task 3d --goals results/goals-3d.json --workers 2 --quiet --method ours --max-step-gain 0.1"
 .venv/bin/dlo eval $g3 --eta2 200 --damping 0.02 --online-below-m 0.1 --out results/ablations/3d-ours-online-near-goal
 .venv/bin/dlo eval $g3 --eta2 200 --damping 0 --out results/ablations/3d-ours-no-damping
