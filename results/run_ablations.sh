@@ -24,3 +24,4 @@ g3="--task 3d --goals results/goals-3d.json --workers 2 --quiet --method ours --
 .venv/bin/dlo eval $g3 --eta2 200 --damping 0 --out results/ablations/3d-ours-no-damping
 .venv/bin/dlo eval $g3 --damping 0.02 --eta2 50 --out results/ablations/3d-ours-eta2-50
 .venv/bin/dlo eval $g3 --eta2 200 --damping 0.05 --no-crossing --no-recovery --out results/ablations/3d-ours-damping0.05
+.venv/bin/dlo eval --task 3d --goals results/goals-3d.json --workers 2 --quiet --method ours --max-step-gain inf --no-crossing --no-recovery --out results/ablations/3d-ours-plain-update
