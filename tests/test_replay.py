@@ -32,22 +32,20 @@ def dlo(*args, endpoint: str | None = None, timeout: float = 120) -> subprocess.
                           timeout=timeout, env={**os.environ, **env})
 
 
-@pytest.fixture(scope="module")
-def sim_recording(tmp_path_factory):
-    """The MCAP directory of one 2D goal (8 s budget) run in sim clock by the stack of `dlo up`."""
-    tmp = tmp_path_factory.mktemp("replay")
+def record_one_goal(tmp, clock: str, budget_s: float):
+    """The MCAP directory of one 2D goal run with `clock` by the stack of `dlo up`."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     goals, run_dir, rec = tmp / "goals.json", tmp / "run", tmp / "rec"
     maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
                               "--count", "1", "--seed", "2", "--out", str(goals)], cwd=ROOT,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    up = dlo("up", "--task", "2d", "--clock", "sim", "--run-dir", str(run_dir), "--record-dir", str(rec),
+    up = dlo("up", "--task", "2d", "--clock", clock, "--run-dir", str(run_dir), "--record-dir", str(rec),
              endpoint=endpoint)
     try:
         assert up.returncode == 0, up.stdout + up.stderr
         out, _ = maker.communicate(timeout=120)
         assert maker.returncode == 0, out
-        sent = dlo("goal", "send", str(goals), "--goal-id", "g0", "--time-budget-s", "8", endpoint=endpoint)
+        sent = dlo("goal", "send", str(goals), "--goal-id", "g0", "--time-budget-s", str(budget_s), endpoint=endpoint)
         assert sent.returncode == 0, sent.stdout + sent.stderr
         waited = dlo("goal", "wait", "--goal-id", "g0", "--quiet", "--timeout-s", "90", endpoint=endpoint)
         assert waited.returncode in (0, 1) and "goal 'g0'" in waited.stdout, waited.stdout + waited.stderr
@@ -58,6 +56,12 @@ def sim_recording(tmp_path_factory):
     assert down.returncode == 0, down.stderr
     assert list(rec.glob("*.mcap")), list(rec.iterdir())
     return rec
+
+
+@pytest.fixture(scope="module")
+def sim_recording(tmp_path_factory):
+    """One 2D goal (8 s budget) in sim clock."""
+    return record_one_goal(tmp_path_factory.mktemp("replay"), "sim", 8)
 
 
 def test_rerun_of_a_sim_goal_is_identical_and_a_changed_gain_differs_from_the_first_tick(sim_recording, tmp_path):
@@ -79,6 +83,16 @@ def test_rerun_of_a_sim_goal_is_identical_and_a_changed_gain_differs_from_the_fi
     assert (first["tick"], first["goal_time_s"], first["what"]) == (first_tick, 0.0, "command")
     assert first["max_abs_diff"] > 1e-3 and diverged["max_command_diff"] >= first["max_abs_diff"]
     assert diverged["max_jacobian_diff"] == 0  # the estimator learnt from the same recorded transitions
+
+
+def test_rerun_of_a_wall_clock_goal_is_identical_too(tmp_path):
+    rec = record_one_goal(tmp_path, "wall", 15)
+    learnt = [r.message for r in read_messages(rec, topics={keys.JACOBIAN_REPLY_LOG.on()}) if r.message.get("updated")]
+    assert learnt, "the goal never reached the online updates: nothing to compare"
+    same = dlo("replay", "rerun", str(rec), "--json")
+    assert same.returncode == 0, same.stdout + same.stderr
+    report = json.loads(same.stdout)
+    assert report["max_command_diff"] == 0 and report["max_jacobian_diff"] == 0 and report["first_divergence"] is None
 
 
 def _statuses(rec):

@@ -391,8 +391,7 @@ class ControllerService:
         if run.start_time_s is None:
             run.start_time_s = now_s
         run.last_time_s = now_s
-        sample = sample_of(obs.state, obs.features, x, self.cfg.period_s, wall_clock=self.cfg.clock == "wall",
-                           commanded=self.sent.applied_by(obs.state))
+        sample = sample_of(obs.state, obs.features, x, self.cfg, self.sent.applied_by(obs.state))
         run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": now_s - run.start_time_s,
                       "reached": "scored"}
         err = task_error_norm(run.stepper.task_error(sample))

@@ -52,18 +52,19 @@ class Sample:
     #                                      stepper's last command, as in process without actuation delay)
 
 
-def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, period_s: float,
-              wall_clock: bool = False, commanded: np.ndarray | None = None) -> Sample:
-    """The tick's Sample from the messages it acts on; the features' time is sim time on the twin (or their step
-    × the period), else their stamp. `wall_clock`: their capture time (the state given is the one of that
-    instant: services/controller/pairing.py). `commanded`: the command of the state's command_seq
+def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, cfg: ControllerConfig,
+              commanded: np.ndarray | None = None) -> Sample:
+    """The tick's Sample from the messages it acts on, as the controller of `cfg` sees it (the service and
+    `dlo replay rerun` alike): on wall clock the features' time is their capture time (the state given is the
+    one of that instant: services/controller/pairing.py); in lockstep their sim time on the twin (or their
+    step × the period), else their stamp. `commanded`: the command of the state's command_seq
     (pairing.SentCommands)."""
-    if wall_clock:
+    if cfg.clock == "wall":
         time_s = capture_time_ns(features) * 1e-9
     elif features.sim_time_s is not None:
         time_s = float(features.sim_time_s)
     elif features.step is not None:
-        time_s = features.step * period_s
+        time_s = features.step * cfg.period_s
     else:
         time_s = features.stamp_ns * 1e-9
     return Sample(positions=positions, ends_pos=np.asarray(state.ends_pos, dtype=float),

@@ -341,8 +341,7 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
     goal.ticks += 1
     t = inputs.goal_time_s
     applied = lambda seq: getattr(commands.near(seq, log_time_ns), "r_dot", None)  # noqa: E731
-    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg.period_s,
-                       commanded=commanded_for(state, applied))
+    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg, commanded_for(state, applied))
     score.observe(t, task_error_norm(stepper.task_error(sample)))
     if score.ended != (inputs.reached == "scored"):
         goal.decision_mismatches += 1
