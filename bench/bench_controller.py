@@ -66,7 +66,7 @@ def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     with raw_session(endpoint, realtime, {"robot": "robot_io"}.get(role, role)) as session:
-        declared = []
+        declared, workers = [], []
         if role == "estimator":
             payload = b"x" * REPLY_BYTES
 
@@ -92,7 +92,7 @@ def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
                     count += 1
                     pub.put(count.to_bytes(8, "little") + time.time_ns().to_bytes(8, "little") + payload[16:])
 
-            threading.Thread(target=publish_after_states, daemon=True).start()
+            workers.append(threading.Thread(target=publish_after_states))
         elif role == "controller":
             pub, payload = session.declare_publisher(RAW_COMMAND), b"x" * COMMAND_BYTES
             states: queue.SimpleQueue = queue.SimpleQueue()
@@ -110,9 +110,13 @@ def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
                             pub.put(state[:16] + time.time_ns().to_bytes(8, "little") + payload[24:])
                         break
 
-            threading.Thread(target=tick, daemon=True).start()
+            workers.append(threading.Thread(target=tick))
+        for w in workers:
+            w.start()
         token = session.liveliness().declare_token(f"dlo/bench/alive/raw-{role}")
         done.wait()
+        for w in workers:  # each sees `done` within 0.5 s; none may use the session once it closes
+            w.join()
         token.undeclare()
         for d in declared:
             d.undeclare()
@@ -201,8 +205,8 @@ def run(ticks: int, work: Path, model: str | None, realtime: bool) -> dict:
 
 
 def reaction_latencies(states: dict[int, float], commands: list[tuple[float, int]]) -> list[float]:
-    # an observer on 2 shared cores sees a state late as often as not: the figures of record are the stamps
-    """For each command (arrival, seq of the state it was computed from), the time since that state arrived, s."""
+    """For each command (arrival, seq of the state it was computed from), the time since that state arrived, s
+    (an observer on 2 shared cores sees a state late as often as not: the figures of record are the stamps)."""
     return [t - states[seq] for t, seq in commands if seq in states]
 
 

@@ -128,9 +128,8 @@ class Rehearsal:
         """Rehearse before each expected event until `stop` (a thread of its own)."""
         rehearsed_for = None
         while not stop.is_set():
-            with self._cond:
-                last = self._last
-                due = None if last is None or self._period is None else last + self._period - self.lead_s
+            with self._cond:  # a Condition's lock is re-entrant: due_mono_s() takes it again
+                last, due = self._last, self.due_mono_s()
                 if due is None or last == rehearsed_for:
                     due, wait = None, 0.5  # until the next arrival
                 else:

@@ -11,10 +11,9 @@ import pytest
 
 from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, ServiceHealth
-from services.robot_io.twin import TwinConfig, TwinRobot, resolve_one
 from services.vision.twin_camera import TwinCamera, TwinCameraConfig
 from tests.conftest import dlo_process, stop_process
-from tests.test_vision_twin import twin2d  # noqa: F401 - the fixture
+from tests.test_vision_twin import connected_twin, twin2d  # noqa: F401 - twin2d: the fixture
 
 
 def answer_to(bus, box, publish, predicate, timeout_s=20.0) -> FeaturePositions:
@@ -74,10 +73,7 @@ def test_vision_service_publishes_ordered_features_and_answers_bad_frames(router
 
 @pytest.fixture
 def twin3d():
-    robot = TwinRobot(TwinConfig(task="3d", dlo=resolve_one("test")))
-    robot.connect()
-    yield robot
-    robot.disconnect()
+    yield from connected_twin("3d")
 
 
 def test_vision_service_fuses_the_frames_of_two_cameras_of_each_instant(router, bus, twin3d):

@@ -11,12 +11,17 @@ from services.vision.pipeline import VisionConfig, VisionPipeline
 from services.vision.twin_camera import TwinCamera
 
 
-@pytest.fixture
-def twin2d():
-    robot = TwinRobot(TwinConfig(task="2d", dlo=resolve_one("test")))
+def connected_twin(task: str):
+    """A connected twin of the test object, disconnected afterwards (for fixtures: `yield from`)."""
+    robot = TwinRobot(TwinConfig(task=task, dlo=resolve_one("test")))
     robot.connect()
     yield robot
     robot.disconnect()
+
+
+@pytest.fixture
+def twin2d():
+    yield from connected_twin("2d")
 
 
 @pytest.mark.parametrize("task, frames, mean_mm, p95_mm", [("2d", 10, 2.0, 5.0), ("3d", 6, 5.0, 10.0)])

@@ -1,10 +1,11 @@
 """Pairing each feature sample with the robot state of the same instant, on wall clock.
 
-Vision's features describe the moment the camera took the frame (`capture_ns`), which is tens of ms before
-they arrive; the newest robot state describes when robot_io read it (`measured_ns`). A transition built from the newest of each pairs a
-shape with end poses and a velocity of a later instant, so ẋ and ṙ do not belong together. Here the
-state kept for a feature sample is the one published nearest its capture time, and the sample's time is
-that capture time (for ẋ = Δx / Δt). In sim clock (lockstep) the step numbers already pair them.
+Vision's features describe the moment the camera took the frame (`capture_ns`), tens of ms before they
+arrive; a robot state the moment robot_io read it (`measured_ns`). A transition built from the newest of
+each pairs a shape with end poses and a velocity of a later instant, so ẋ and ṙ do not belong together.
+Here the state kept for a feature sample is the one of the same step when the features have one, else the
+one measured nearest their capture time, and the sample's time is that capture time (for ẋ = Δx / Δt). In
+sim clock (lockstep) the step numbers already pair them.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ class SentCommands:
     def add(self, seq: int, r_dot: np.ndarray) -> None:
         self._sent[seq] = np.asarray(r_dot, dtype=float)
         if len(self._sent) > self.keep:
-            del self._sent[min(self._sent)]
+            del self._sent[next(iter(self._sent))]  # the oldest: seqs are added in order
 
     def applied_by(self, state: EndEffectorState) -> np.ndarray:
         return commanded_for(state, self._sent.get)

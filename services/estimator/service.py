@@ -56,15 +56,15 @@ class JacobianServer:
         self.served = 0
         self.refused = 0
         self._lock = threading.Lock()
-        self._last: tuple[bytes, JacobianReply] | None = None  # the last request served (as JSON) and its reply
+        self._last: tuple[JacobianRequest, JacobianReply] | None = None  # the last request served and its reply
 
     def rehearse(self) -> None:
         """A dry run of the last request: decode, Ĵ at its state, encode; nothing learnt, nothing kept
         (services/realtime.py Rehearsal: the next request then runs with warm caches)."""
         if self._last is None:
             return
-        data, reply = self._last
-        request = JacobianRequest.model_validate_json(data)
+        last, reply = self._last
+        request = JacobianRequest.model_validate_json(last.to_json_bytes())
         with self._lock:
             self.est.jacobian(np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
                               np.asarray(request.ends_quat, dtype=float), request.targets)
@@ -116,7 +116,7 @@ class JacobianServer:
         reply = JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(), model_version=est.version,
                               update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset,
                               tick=request.tick)
-        self._last = (request.to_json_bytes(), reply)
+        self._last = (request, reply)
         return reply
 
     # --- the state file -------------------------------------------------------------------------------

@@ -41,7 +41,6 @@ class FrameSets:
         self._newest: dict[str, CameraFrame] = {}  # new since the last set went out
         self._waiting_since_ns: int | None = None
         self._ready: FrameSet | None = None
-        self.sets = 0
         self._cond = threading.Condition()
 
     def add(self, frame: CameraFrame) -> bool:
@@ -61,7 +60,6 @@ class FrameSets:
                 self._ready = FrameSet([self._newest[n] for n in now], self._missing(now))
                 self._newest.clear()
                 self._waiting_since_ns = None
-                self.sets += 1
                 self._cond.notify_all()
             return True
 

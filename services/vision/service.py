@@ -129,11 +129,9 @@ def run(source: SourceSpec, bus_config: BusConfig, config: VisionConfig, calib: 
                      source.kind, cameras, "s" if cameras > 1 else "")
         if source.kind == "bus":
             sets = FrameSets(cameras, (camera_name,) if camera_name else ())
-            ignored = set()
 
             def take(msg: CameraFrame) -> None:
-                if not sets.add(msg) and msg.camera not in ignored:
-                    ignored.add(msg.camera)
+                if not sets.add(msg) and sets.ignored[msg.camera] == 1:  # said once per camera
                     svc.log.warning("ignoring the frames of camera %r: taking %s (--cameras %d)", msg.camera,
                                     ", ".join(sets.names), cameras)
 
