@@ -12,6 +12,7 @@ from services.experiment.runner import run_cases
 from services.experiment.sweep import (SweepConfig, interval_across_objects, method_figures, run_sweep,
                                        sweep_objects)
 from services.robot_io.goals import make_goals
+from services.robot_io.parallel import WorkerPool
 from services.robot_io.twin.catalogue import HELD_OUT, TRAIN, resolve_one
 
 
@@ -78,9 +79,25 @@ def test_ray_gives_the_results_the_local_pool_gives(tmp_path):
     path = tmp_path / "goals.json"
     make_goals("2d", resolve_one("test"), count=1, seed=9).save(path)
     cfg = EvalConfig.build("2d", "ours", time_budget_s=3.0)
-    local = run_cases(cfg, path, [0], workers=1)
-    on_ray = run_cases(cfg, path, [0], workers=1, ray="local")
+    local = run_cases(cfg, path, [0])
+    with WorkerPool(1, ray="local") as pool:
+        on_ray = run_cases(cfg, path, [0], pool)
     for a, b in zip(local, on_ray):
         assert a["index"] == b["index"]
+        np.testing.assert_array_equal(a["errors_m"], b["errors_m"])
+        assert a["final_positions"] == b["final_positions"]
+
+
+def test_a_pool_kept_across_batches_gives_what_this_process_gives(tmp_path):
+    """The sweep's one pool: goals made in its workers, then cases run on the twins those workers keep."""
+    dlo = resolve_one("test")
+    cfg = EvalConfig.build("2d", "ours", time_budget_s=2.0)
+    here = make_goals("2d", dlo, count=2, seed=3, motion_s=(1.0, 2.0))
+    with WorkerPool(2) as pool:
+        pooled = make_goals("2d", dlo, count=2, seed=3, motion_s=(1.0, 2.0), pool=pool)
+        assert pooled.goals == here.goals
+        pooled.save(tmp_path / "goals.json")
+        on_pool = run_cases(cfg, tmp_path / "goals.json", [0, 1], pool)
+    for a, b in zip(run_cases(cfg, tmp_path / "goals.json", [0, 1]), on_pool):
         np.testing.assert_array_equal(a["errors_m"], b["errors_m"])
         assert a["final_positions"] == b["final_positions"]

@@ -160,6 +160,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     from services.experiment.report import summarize, write_outputs
     from services.experiment.runner import offline_model, run_cases, run_sequence
     from services.robot_io.goals import load_goals
+    from services.robot_io.parallel import WorkerPool
 
     base = json.loads(config_path.read_text()) if config_path else {}
     if "parameters" in base and "command" in base:  # a run's summary.json: the very settings it ran with
@@ -224,7 +225,8 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
 
                 cases = run_cases_via_bus(cfg, goals_path, todo, on_case, log_dir=out_dir / "logs")
             else:
-                cases = run_cases(cfg, goals_path, todo, workers, on_case, ray=ray_address)
+                with WorkerPool(min(workers, len(todo)), ray_address) as pool:
+                    cases = run_cases(cfg, goals_path, todo, pool, on_case)
         except (ValueError, FileNotFoundError) as e:
             raise click.ClickException(str(e)) from None
     cases = sorted(kept + list(cases), key=lambda case: case["index"])

@@ -9,7 +9,8 @@ usable features holds the robot for the tick, as the controller does. The score 
 
     cfg = EvalConfig.build("2d", "ours")
     case = run_case(cfg, load_goals("goals.json"), index=0)     # a dict: success, errors, ...
-    cases = run_cases(cfg, "goals.json", range(100), workers=2)
+    with WorkerPool(2) as pool:
+        cases = run_cases(cfg, "goals.json", range(100), pool)
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from services.robot_io.pose_servo import pose_velocity
 from services.experiment.vision_loop import VisionLoop, predicted_motion
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
-from services.robot_io.parallel import cached_twin, imap_spawn
+from services.robot_io.parallel import WorkerPool, cached_twin
 
 _CACHE: dict = {}  # per process: goals files and estimators, reused across the cases a worker runs
 
@@ -294,13 +295,12 @@ def run_sequence(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int]
     return cases
 
 
-def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], workers: int = 1,
-              on_case: Callable[[dict], None] = lambda case: None, ray: str | None = None) -> list[dict]:
-    """Every case of `indices`, on `workers` spawned processes (1: here) or on the Ray cluster `ray`,
-    ordered by index."""
+def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], pool: WorkerPool | None = None,
+              on_case: Callable[[dict], None] = lambda case: None) -> list[dict]:
+    """Every case of `indices`, on `pool` (None: here, one after another), ordered by index."""
     jobs = [(cfg.model_dump_json(), str(Path(goals_path).resolve()), int(i)) for i in indices]
     cases = []
-    for case in imap_spawn(_case_job, jobs, workers, ray):
+    for case in (pool or WorkerPool()).imap(_case_job, jobs):
         on_case(case)
         cases.append(case)
     return sorted(cases, key=lambda c: c["index"])

@@ -118,36 +118,38 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
     from services.experiment.report import summarize, write_outputs
     from services.experiment.runner import offline_model, run_cases
     from services.robot_io.goals import load_goals, make_goals
+    from services.robot_io.parallel import WorkerPool
 
     out.mkdir(parents=True, exist_ok=True)
     objects = sweep_objects(cfg.source, cfg.objects, cfg.seed)
     per_method: dict[str, list[dict]] = {m: [] for m in cfg.methods}
-    for k, dlo in enumerate(objects):
-        goals_path = out / "objects" / f"obj-{k}" / "goals.json"
-        if not goals_path.exists():
-            goals_path.parent.mkdir(parents=True, exist_ok=True)
-            gf = make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, workers=cfg.workers, ray=ray)
-            gf.save(goals_path)
-        gf = load_goals(goals_path)
-        for method in cfg.methods:
-            run_dir = out / "runs" / method / f"obj-{k}"
-            done = run_dir / "summary.json"
-            if done.exists():
-                summary = json.loads(done.read_text())
-            else:
-                eval_cfg = EvalConfig.build(cfg.task, method, time_budget_s=cfg.time_budget_s)
-                cases = run_cases(eval_cfg, goals_path, range(len(gf.goals)), cfg.workers, ray=ray)
-                rerun = shlex.join(["dlo", "eval", "--task", cfg.task, "--method", method, "--goals", str(goals_path),
-                                    "--workers", str(cfg.workers), "--budget-s", f"{cfg.time_budget_s:g}", "--quiet",
-                                    "--out", str(run_dir)])
-                samples, version = offline_model(eval_cfg)
-                summary = summarize(cases, task=cfg.task, method=method, offline_samples=samples, model_version=version,
-                                    tolerance_m=eval_cfg.tolerance_m, time_budget_s=eval_cfg.time_budget_s,
-                                    goals=str(goals_path), object=dlo.name, command=rerun, sweep_command=command,
-                                    parameters=json.loads(eval_cfg.model_dump_json()))
-                write_outputs(run_dir, cases, summary)
-            per_method[method].append(summary)
-            on_run(method, dlo.name, summary)
+    with WorkerPool(cfg.workers, ray) as pool:  # one for the whole sweep: its workers start once
+        for k, dlo in enumerate(objects):
+            goals_path = out / "objects" / f"obj-{k}" / "goals.json"
+            if not goals_path.exists():
+                goals_path.parent.mkdir(parents=True, exist_ok=True)
+                gf = make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool)
+                gf.save(goals_path)
+            gf = load_goals(goals_path)
+            for method in cfg.methods:
+                run_dir = out / "runs" / method / f"obj-{k}"
+                done = run_dir / "summary.json"
+                if done.exists():
+                    summary = json.loads(done.read_text())
+                else:
+                    eval_cfg = EvalConfig.build(cfg.task, method, time_budget_s=cfg.time_budget_s)
+                    cases = run_cases(eval_cfg, goals_path, range(len(gf.goals)), pool)
+                    rerun = shlex.join(["dlo", "eval", "--task", cfg.task, "--method", method, "--goals", str(goals_path),
+                                        "--workers", str(cfg.workers), "--budget-s", f"{cfg.time_budget_s:g}", "--quiet",
+                                        "--out", str(run_dir)])
+                    samples, version = offline_model(eval_cfg)
+                    summary = summarize(cases, task=cfg.task, method=method, offline_samples=samples, model_version=version,
+                                        tolerance_m=eval_cfg.tolerance_m, time_budget_s=eval_cfg.time_budget_s,
+                                        goals=str(goals_path), object=dlo.name, command=rerun, sweep_command=command,
+                                        parameters=json.loads(eval_cfg.model_dump_json()))
+                    write_outputs(run_dir, cases, summary)
+                per_method[method].append(summary)
+                on_run(method, dlo.name, summary)
     summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
                "seed": cfg.seed, "command": command, "config": cfg.model_dump(),
                "methods": {m: method_figures(runs) for m, runs in per_method.items()}}

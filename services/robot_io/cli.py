@@ -143,9 +143,10 @@ def goals_make(task, dlo, count, seed, m, motion_s, workers, out):
     from tqdm import tqdm
 
     from services.robot_io.goals import make_goals
+    from services.robot_io.parallel import WorkerPool
 
-    with tqdm(total=count, unit="goal", desc=f"goals {task}") as bar:
-        gf = make_goals(task, dlo, count, seed=seed, m=m, motion_s=motion_s, workers=workers,
+    with tqdm(total=count, unit="goal", desc=f"goals {task}") as bar, WorkerPool(min(workers, count)) as pool:
+        gf = make_goals(task, dlo, count, seed=seed, m=m, motion_s=motion_s, pool=pool,
                         on_goal=lambda g: bar.update(1))
     gf.save(out)
     start = gf.start.positions

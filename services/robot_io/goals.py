@@ -21,7 +21,7 @@ from pydantic import BaseModel, Field
 from schemas.messages import GoalShape
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
 from services.robot_io.motion import MotionConfig, RandomMotion
-from services.robot_io.parallel import cached_twin, imap_spawn, ordered
+from services.robot_io.parallel import WorkerPool, cached_twin, ordered
 from services.robot_io.twin.catalogue import DLOParams
 
 Row = Annotated[list[float], Field(min_length=2, max_length=4)]
@@ -106,14 +106,14 @@ def _goal_job(job: tuple) -> tuple[int, Goal]:
 
 
 def make_goals(task: str, dlo: DLOParams, count: int, seed: int = 0, m: int = DEFAULT_FEATURES,
-               motion_s: tuple[float, float] = MOTION_S, settle_s: float = SETTLE_S, workers: int = 1,
-               on_goal=lambda goal: None, ray: str | None = None) -> GoalsFile:
-    """`count` goals of `dlo` in `task` (same seed, same goals, whatever the number of workers; `ray`: made
-    on that Ray cluster)."""
+               motion_s: tuple[float, float] = MOTION_S, settle_s: float = SETTLE_S, pool: WorkerPool | None = None,
+               on_goal=lambda goal: None) -> GoalsFile:
+    """`count` goals of `dlo` in `task`, made on `pool` (None: here, one after another); the same seed gives
+    the same goals wherever they are made."""
     robot = cached_twin(task, dlo, m)
     start = robot.reset()
     jobs = [(task, dlo.model_dump_json(), m, seed, i, tuple(motion_s), settle_s) for i in range(count)]
-    goals = ordered(imap_spawn(_goal_job, jobs, workers, ray), count, on_goal)
+    goals = ordered((pool or WorkerPool()).imap(_goal_job, jobs), count, on_goal)
     return GoalsFile(task=task, m=m, object=dlo, seed=seed, motion_s=tuple(motion_s), settle_s=settle_s,
                      start=StartState(ends_pos=start.ends_pos.tolist(), ends_quat=start.ends_quat.tolist(),
                                       positions=start.features.tolist()),

@@ -25,23 +25,58 @@ def cached_twin(task: str, dlo: DLOParams, features: int):
     return _TWINS[key]
 
 
-def imap_spawn(fn: Callable, jobs: list, workers: int, ray: str | None = None) -> Iterator:
-    """fn(job) for every job, in completion order; `workers` spawned processes (1: in this process), or
-    tasks on a Ray cluster when `ray` names one (services/robot_io/ray_pool.py).
+class WorkerPool:
+    """Where independent jobs run: `workers` spawned processes (1: this process), or tasks on a Ray cluster
+    when `ray` names one (services/robot_io/ray_pool.py). Open it once for many batches (`dlo sweep`): the
+    processes, and the caches they fill (twin, model, goals), are started once; they start at the first batch.
+
+        with WorkerPool(2) as pool:
+            results = list(pool.imap(fn, jobs))
 
     `fn` must be a module-level function and each job picklable; spawn (never fork) keeps workers free of
     whatever the parent holds open (Zenoh sessions, PyBullet clients). Every job's result depends on the job
     alone, so where it ran never changes it."""
-    if ray is not None:
-        from services.robot_io.ray_pool import imap_ray
 
-        yield from imap_ray(fn, jobs, ray, workers)
-        return
-    if workers <= 1 or len(jobs) <= 1:
-        yield from map(fn, jobs)
-        return
-    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-        yield from pool.imap_unordered(fn, jobs)
+    def __init__(self, workers: int = 1, ray: str | None = None):
+        self.workers, self.ray = workers, ray
+        self._pool = None
+        self._cluster = None
+
+    def imap(self, fn: Callable, jobs: list) -> Iterator:
+        """fn(job) for every job, in completion order."""
+        if self.ray is not None:
+            from services.robot_io.ray_pool import RayCluster
+
+            if self._cluster is None:
+                self._cluster = RayCluster(self.ray, self.workers)
+            yield from self._cluster.imap(fn, jobs)
+            return
+        if self.workers <= 1 or (len(jobs) <= 1 and self._pool is None):
+            yield from map(fn, jobs)
+            return
+        if self._pool is None:
+            self._pool = mp.get_context("spawn").Pool(self.workers)
+        yield from self._pool.imap_unordered(fn, jobs)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def imap_spawn(fn: Callable, jobs: list, workers: int, ray: str | None = None) -> Iterator:
+    """One batch on a WorkerPool of its own (at most one process per job)."""
+    with WorkerPool(min(workers, max(1, len(jobs))), ray) as pool:
+        yield from pool.imap(fn, jobs)
 
 
 def ordered(results: Iterable[tuple[int, object]], n: int, on_each: Callable[[object], None] = lambda r: None) -> list:

@@ -19,21 +19,29 @@ def ray_init_args(address: str, workers: int) -> dict:
     return {"address": address, "log_to_driver": False, "configure_logging": False}
 
 
-def imap_ray(fn: Callable, jobs: list, address: str, workers: int) -> Iterator:
-    """fn(job) for every job as a one-CPU Ray task, in completion order."""
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError("--ray needs Ray: pip install 'dlo[ray]'") from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        ray.init(**ray_init_args(address, workers))
-    try:
+class RayCluster:
+    """A Ray session for many batches: joined (or, `local`, started) at construction, left by `close`."""
+
+    def __init__(self, address: str, workers: int):
+        try:
+            import ray
+        except ImportError:
+            raise RuntimeError("--ray needs Ray: pip install 'dlo[ray]'") from None
+        self._ray = ray
+        self._started_here = not ray.is_initialized()
+        if self._started_here:
+            ray.init(**ray_init_args(address, workers))
+
+    def imap(self, fn: Callable, jobs: list) -> Iterator:
+        """fn(job) for every job as a one-CPU Ray task, in completion order."""
+        ray = self._ray
         task = ray.remote(num_cpus=1)(fn)
         pending = [task.remote(job) for job in jobs]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
-    finally:
-        if started_here:
-            ray.shutdown()
+
+    def close(self) -> None:
+        if self._started_here:
+            self._ray.shutdown()
+            self._started_here = False

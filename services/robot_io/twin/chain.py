@@ -41,6 +41,7 @@ class Chain:
         self._joints = list(range(joints))
         self._rest_cos, self._rest_sin = np.cos(self.rest_angle / 2), np.sin(self.rest_angle / 2)
         self._k3 = np.stack([self.k_twist, self.k_bend, self.k_bend], axis=1)
+        self._neg_k_bend, self._rest_list = (-self.k_bend).tolist(), self.rest_angle.tolist()
         self._build(np.asarray(ends_pos, float), np.asarray(ends_quat, float), marker_s_m)
 
     # ---- building -------------------------------------------------------------------------------------
@@ -118,10 +119,10 @@ class Chain:
         """Spring and damper torques at every joint for the coming physics step."""
         c, beta = self.client, self.physics.stiffness_damping_s
         if not self.spatial:
-            q, qd = np.array([s[:2] for s in pb.getJointStates(self.body, self._joints, physicsClientId=c)]).T
-            tau = -self.k_bend * (q - self.rest_angle + beta * qd)
-            pb.setJointMotorControlArray(self.body, self._joints, pb.TORQUE_CONTROL, forces=tau.tolist(),
-                                         physicsClientId=c)
+            # plain floats, not numpy: half the cost for ~20 joints, and the same arithmetic bit for bit
+            states = pb.getJointStates(self.body, self._joints, physicsClientId=c)
+            tau = [nk * ((s[0] - rest) + beta * s[1]) for nk, rest, s in zip(self._neg_k_bend, self._rest_list, states)]
+            pb.setJointMotorControlArray(self.body, self._joints, pb.TORQUE_CONTROL, forces=tau, physicsClientId=c)
             return
         states = pb.getJointStatesMultiDof(self.body, self._joints, physicsClientId=c)
         qw = np.array([s[0] + s[1] for s in states])  # (J, 7): joint quaternion, then angular velocity
