@@ -15,6 +15,8 @@ chain's get the same real-time scheduling (services/realtime.py), as `dlo up --r
              state's size 50 ms after each real state (so the two chains interleave), a raw controller gets
              it, queries a raw estimator answering a reply of a Jacobian reply's size, and publishes a
              payload of a command's size.
+  raw push chain: the shape with no query (the estimator takes each state and publishes Ĵ, the controller
+             takes Ĵ and publishes its command), 25 ms after the raw chain's state: what a pushed Ĵ could reach.
 
 Targets (issue 17): latency p99 <= 2 ms, jitter p99 <= 1 ms, latency p99 <= 1.5 x the raw chain's. Exit 1 when
 one is missed (each miss is printed as a MISSES line).
@@ -48,6 +50,8 @@ TARGET_JITTER_P99_S = 0.001
 TARGET_RATIO_P99 = 1.5
 RAW = "dlo/bench/raw"
 RAW_STATE, RAW_JACOBIAN, RAW_COMMAND = f"{RAW}/state", f"{RAW}/jacobian", f"{RAW}/command"
+# the chain of a pushed Ĵ: the estimator takes the state and publishes Ĵ, the controller takes Ĵ and commands
+PUSH_STATE, PUSH_JACOBIAN, PUSH_COMMAND = f"{RAW}/push/state", f"{RAW}/push/jacobian", f"{RAW}/push/command"
 STATE_BYTES, REPLY_BYTES, COMMAND_BYTES = 700, 1300, 260  # a 2D EndEffectorState, JacobianReply, VelocityCommand
 
 
@@ -58,8 +62,10 @@ def raw_session(endpoint: str, realtime: bool, role: str):
 
 
 def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
-    """One process of the raw chain, until SIGTERM. robot: a state-sized payload 50 ms after each real state;
-    estimator: a queryable; controller: state -> query -> command, the handoff to the main thread as ours."""
+    """One process of the raw chains, until SIGTERM. robot: a state-sized payload 50 ms after each real state,
+    another 25 ms after it for the push chain; estimator: a queryable; controller: state -> query -> command,
+    the handoff to the main thread as ours; push-estimator: state -> a reply-sized put; push-controller: that
+    put -> command."""
     import queue
     import signal
 
@@ -75,8 +81,19 @@ def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
                     query.reply(RAW_JACOBIAN, payload)
 
             declared.append(session.declare_queryable(RAW_JACOBIAN, on_query))
+        elif role in ("push-estimator", "push-controller"):
+            source, target = (PUSH_STATE, PUSH_JACOBIAN) if role == "push-estimator" else (PUSH_JACOBIAN, PUSH_COMMAND)
+            pub = session.declare_publisher(target)
+            size = REPLY_BYTES if role == "push-estimator" else COMMAND_BYTES
+            payload = b"x" * size
+
+            def forward(sample: zenoh.Sample, pub=pub, payload=payload) -> None:
+                head = sample.payload.to_bytes()[:16]  # which state, and when it was put
+                pub.put(head + time.time_ns().to_bytes(8, "little") + payload[24:])
+
+            declared += [pub, session.declare_subscriber(source, forward)]
         elif role == "robot":
-            pub, payload = session.declare_publisher(RAW_STATE), b"x" * STATE_BYTES
+            pub, push_pub, payload = session.declare_publisher(RAW_STATE), session.declare_publisher(PUSH_STATE), b"x" * STATE_BYTES
             arrivals: queue.SimpleQueue = queue.SimpleQueue()
             declared += [pub, session.declare_subscriber(keys.ROBOT_STATE.on(RIG),
                                                           lambda _s: arrivals.put(time.monotonic()))]
@@ -88,9 +105,10 @@ def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
                         t = arrivals.get(timeout=0.5)
                     except queue.Empty:
                         continue
-                    time.sleep(max(0.0, t + 0.05 - time.monotonic()))
                     count += 1
-                    pub.put(count.to_bytes(8, "little") + time.time_ns().to_bytes(8, "little") + payload[16:])
+                    for at_s, publisher in ((0.05, pub), (0.075, push_pub)):
+                        time.sleep(max(0.0, t + at_s - time.monotonic()))
+                        publisher.put(count.to_bytes(8, "little") + time.time_ns().to_bytes(8, "little") + payload[16:])
 
             workers.append(threading.Thread(target=publish_after_states))
         elif role == "controller":
@@ -104,7 +122,7 @@ def serve_raw(role: str, endpoint: str, realtime: bool) -> None:
                         state = states.get(timeout=0.5)
                     except queue.Empty:
                         continue
-                    for reply in session.get(RAW_JACOBIAN, timeout=0.05):
+                    for reply in session.get(RAW_JACOBIAN, timeout=0.05, consolidation=zenoh.ConsolidationMode.NONE):
                         if reply.ok is not None:
                             # which state it answers and when that was put, as ours say, and when this is put
                             pub.put(state[:16] + time.time_ns().to_bytes(8, "little") + payload[24:])
@@ -132,6 +150,7 @@ class Observer:
         self.commands: list[tuple[float, bytes]] = []
         self.raw_states: list[tuple[float, bytes]] = []
         self.raw_commands: list[tuple[float, bytes]] = []
+        self.push_commands: list[tuple[float, bytes]] = []
         self.statuses: list[bytes] = []
 
     def on(self, name: str):
@@ -169,7 +188,7 @@ def run(ticks: int, work: Path, model: str | None, realtime: bool) -> dict:
             dlo("controller", "--task", "2d", "--clock", "wall", "--dlo", "test", "--stop-when", "budget", *rt,
                 endpoint=endpoint, log=work / "controller.log"),
             *[spawn(__file__, "--serve", role, endpoint, *rt, stdout=subprocess.DEVNULL)
-              for role in ("estimator", "controller", "robot")],
+              for role in ("estimator", "controller", "push-estimator", "push-controller", "robot")],
         ]
         try:
             with zenoh.open(BusConfig(connect=[endpoint], rig=RIG).zenoh_config()) as session:
@@ -182,7 +201,8 @@ def run(ticks: int, work: Path, model: str | None, realtime: bool) -> dict:
                         session.declare_subscriber(bus.key(keys.ROBOT_COMMAND), obs.on("commands")),
                         session.declare_subscriber(bus.key(keys.CONTROLLER_STATUS), obs.on_status),
                         session.declare_subscriber(RAW_STATE, obs.on("raw_states")),
-                        session.declare_subscriber(RAW_COMMAND, obs.on("raw_commands"))]
+                        session.declare_subscriber(RAW_COMMAND, obs.on("raw_commands")),
+                        session.declare_subscriber(PUSH_COMMAND, obs.on("push_commands"))]
                 sent = subprocess.run([sys.executable, "-m", "services.cli", "goal", "send", str(goals), "--goal-id",
                                        "bench", "--time-budget-s", str(budget_s), "--connect", endpoint],
                                       capture_output=True, text=True)
@@ -223,8 +243,11 @@ def summarise(obs: Observer, ticks: int) -> dict:
     decoded = [json.loads(p) for _, p in obs.states]
     states = {d["seq"]: t for d, (t, _) in zip(decoded, obs.states)}
     stamps = {d["seq"]: d["stamp_ns"] for d in decoded}
-    raw_commands = [p for t, p in obs.raw_commands if times[0] <= t <= times[-1]]
-    raw_put = [(int.from_bytes(p[8:16], "little"), int.from_bytes(p[16:24], "little")) for p in raw_commands]
+    def put_times(arrivals):  # (state put, command put) ns of each raw command while our goal ran
+        return [(int.from_bytes(p[8:16], "little"), int.from_bytes(p[16:24], "little"))
+                for t, p in arrivals if times[0] <= t <= times[-1]]
+
+    raw_put, push_put = put_times(obs.raw_commands), put_times(obs.push_commands)
     statuses = [ControllerStatus.model_validate_json(p) for p in obs.statuses]
     mine = [s for s in statuses if s.goal_id == "bench"]
     return {"ticks": len(times) - 1,
@@ -232,6 +255,7 @@ def summarise(obs: Observer, ticks: int) -> dict:
             "jitter": jitter([c.stamp_ns * 1e-9 for _, c in acting]),
             "here": reaction_latencies(states, [(t, c.state_seq) for t, c in acting]), "here_jitter": jitter(times),
             "raw_latency": [(c - s) * 1e-9 for s, c in raw_put], "raw_jitter": jitter([c * 1e-9 for _, c in raw_put]),
+            "push_latency": [(c - s) * 1e-9 for s, c in push_put],
             "own_latency": [s.tick_latency_s for s in mine if s.tick_latency_s is not None],
             "holding": [s.reason for s in mine if s.phase == "holding"],
             "nonzero": sum(1 for _, c in acting[:ticks + 1] if any(v != 0 for v in c.r_dot))}
@@ -262,6 +286,7 @@ def main() -> int:
             ("tick jitter |command period - 100 ms|", r["jitter"]),
             ("raw chain latency state put -> command put", r["raw_latency"]),
             ("raw chain jitter", r["raw_jitter"]),
+            ("raw push chain (Ĵ pushed, no query) latency", r["push_latency"]),
             ("latency state -> command as they arrive here", r["here"]),
             ("jitter of the commands as they arrive here", r["here_jitter"]),
             ("latency sample -> command (controller's own)", r["own_latency"])]
@@ -280,7 +305,9 @@ def main() -> int:
     print(json.dumps({"latency_p50_ms": round(percentile(r["latency"], 50) * 1000, 3), "latency_p99_ms": round(lat99 * 1000, 3),
                       "jitter_p50_ms": round(percentile(r["jitter"], 50) * 1000, 3), "jitter_p99_ms": round(jit99 * 1000, 3),
                       "raw_latency_p50_ms": round(percentile(r["raw_latency"], 50) * 1000, 3),
-                      "raw_latency_p99_ms": round(raw99 * 1000, 3), "holding_ticks": len(r["holding"]),
+                      "raw_latency_p99_ms": round(raw99 * 1000, 3),
+                      "push_latency_p50_ms": round(percentile(r["push_latency"], 50) * 1000, 3),
+                      "push_latency_p99_ms": round(percentile(r["push_latency"], 99) * 1000, 3), "holding_ticks": len(r["holding"]),
                       "realtime": args.realtime}))
     return 0 if all(met for _, met, _ in checks) else 1
 

@@ -206,6 +206,25 @@ def test_jacobian_after_update_matches_a_fresh_computation():
     assert not np.allclose(est.weights, model.weights)          # the model's own arrays stay offline
 
 
+def test_a_dry_run_computes_the_jacobian_in_full_and_changes_nothing():
+    rng = np.random.default_rng(11)
+    model = _zero_model("2d", 24, rng)
+    model.weights = rng.normal(0, 0.1, model.weights.shape)
+    model.meta["angular_scale"] = "length"
+    est = AdaptiveJacobian(model, OnlineConfig(hold_off_s=0.0, max_speed_per_length_1_s=100.0))
+    x, p, q = random_states("2d", 2, rng)
+    targets = [1, 5]
+    before = est.jacobian(x[0], p[0], q[0], targets)
+    weights = est.weights.copy()
+    np.testing.assert_allclose(est.dry_run(x[1], p[1], q[1], targets), est.jacobian(x[1], p[1], q[1], targets), atol=1e-12)
+    est.jacobian(x[0], p[0], q[0], targets)
+    np.testing.assert_array_equal(est.dry_run(x[0], p[0], q[0], targets), before)
+    np.testing.assert_array_equal(est.weights, weights)
+    assert est.update_count == 0
+    with pytest.raises(ValueError, match="degenerate"):
+        est.dry_run(x[0], np.zeros((2, 3)), q[0], targets)
+
+
 def test_degenerate_states_are_named():
     x = np.array([[0.5, 0.1], [0.7, 0.0]])
     assert core.degenerate_state(x, np.array([[0.0, 0, 0], [1.0, 0, 0]])) == ""

@@ -242,10 +242,14 @@ class Bus:
 
     def query(self, key: Key, request: Message, *, reply_model: type[R] | None = None,
               timeout_s: float = 1.0) -> R | Invalid | None:
-        """One request, the first reply: a message, an Invalid (error reply or bad payload), or None (no replier)."""
+        """One request, the first reply: a message, an Invalid (error reply or bad payload), or None (no replier).
+
+        No consolidation: the first reply is handed over as it arrives (with Zenoh's default, a raw chain of
+        the control loop's shape took 1.9 ms at p50 and 5 ms at p99 instead of 0.8 and 1.8: bench_controller)."""
         reply_model = reply_model or key.reply
         k = self.key(key)
-        replies = self.session.get(k, payload=request.to_json_bytes(), encoding=JSON, timeout=timeout_s)
+        replies = self.session.get(k, payload=request.to_json_bytes(), encoding=JSON, timeout=timeout_s,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
         for reply in replies:
             if reply.ok is not None:
                 return decode(reply_model, reply.ok.payload.to_bytes(), k)

@@ -136,18 +136,28 @@ class AdaptiveJacobian:
         key = x.tobytes() + p.tobytes() + q.tobytes()
         if key == self._state_key:
             return
+        self._theta, self._vec, self._length_m, self._scales = self._evaluate(x, p, q)
+        self._state_key = key
+
+    def _evaluate(self, x: np.ndarray, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """θ, Ŵθ, the length estimate and the DoF scales at a state; nothing kept."""
         phi = core.state_representation(x, p, q)
         if not np.isfinite(phi).all():
             raise ValueError("the state is not finite")
         bad = core.degenerate_state(x, p)
         if bad:
             raise ValueError(f"degenerate state: {bad}")
-        self._theta = core.rbf_features(phi, self._centres, self._widths, self._centres_sq)
-        self._vec = self._w2 @ self._theta
-        self._length_m = float(core.object_length_estimate(x, p))
-        if self._angular is not None:
-            self._scales = core.dof_scales(self._length_m, self._angular)
-        self._state_key = key
+        theta = core.rbf_features(phi, self._centres, self._widths, self._centres_sq)
+        length_m = float(core.object_length_estimate(x, p))
+        scales = core.dof_scales(length_m, self._angular) if self._angular is not None else self._scales
+        return theta, self._w2 @ theta, length_m, scales
+
+    def dry_run(self, positions, ends_pos, ends_quat, targets) -> np.ndarray:
+        """Ĵ^c at a state computed in full (none of the cached state used, none kept, nothing learnt): it
+        warms what the next request runs (services/realtime.py Rehearsal)."""
+        x, p, q = (np.asarray(v, dtype=float) for v in (positions, ends_pos, ends_quat))
+        _, vec, _, scales = self._evaluate(x, p, q)
+        return core.target_jacobian(core.unvec_jacobians(vec, self._m, self._l), self._targets(targets)) * scales
 
     def _targets(self, targets) -> list[int]:
         t = [int(k) for k in targets]

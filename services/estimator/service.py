@@ -59,15 +59,14 @@ class JacobianServer:
         self._last: tuple[JacobianRequest, JacobianReply] | None = None  # the last request served and its reply
 
     def rehearse(self) -> None:
-        """A dry run of the last request: decode, Ĵ at its state, encode; nothing learnt, nothing kept
-        (services/realtime.py Rehearsal: the next request then runs with warm caches)."""
+        """A dry run of the last request: decode, Ĵ at its state computed in full, encode; nothing learnt,
+        nothing kept (services/realtime.py Rehearsal: the next request then runs with warmer caches)."""
         if self._last is None:
             return
         last, reply = self._last
         request = JacobianRequest.model_validate_json(last.to_json_bytes())
         with self._lock:
-            self.est.jacobian(np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
-                              np.asarray(request.ends_quat, dtype=float), request.targets)
+            self.est.dry_run(request.positions, request.ends_pos, request.ends_quat, request.targets)
         reply.to_json_bytes()
 
     def _refuse(self, error: str) -> JacobianReply:
