@@ -69,7 +69,7 @@ class Stack:
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.procs: dict[str, subprocess.Popen] = {}
         self.robot_args = ["robot-io", "--backend", "twin", "--task", cfg.task, "--clock", "sim",
-                           "--features", str(gf.m), *object_options(gf.object)]
+                           "--feature-count", str(gf.m), *object_options(gf.object)]
         self.controller_config = log_dir / "controller.json"
         self.controller_config.write_text(cfg.controller.model_copy(update={"dlo_length_m": gf.object.length_m})
                                           .model_dump_json())

@@ -23,7 +23,8 @@ TASK = click.Choice(list(TASKS))
 @click.option("--task", type=TASK, default="2d", show_default=True)
 @click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
               help="wall: a 10 Hz loop with a 0.25 s deadman (and a stop when the controller dies); sim: one 0.1 s step per command (lockstep).")
-@click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m, features (twin)")
+@click.option("--feature-count", "m", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
+              help="m, the features (markers) along the object (twin)")
 @click.option("--camera/--no-camera", default=False, show_default=True,
               help="twin: also publish camera frames of each state on dlo/<rig>/camera/frame (for `dlo vision`).")
 @click.option("--camera-hz", type=click.FloatRange(min=0.1, max=60), default=10.0, show_default=True,
@@ -87,7 +88,8 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
 @ray_option
 @click.option("--episode-steps", type=click.IntRange(1), default=300, show_default=True,
               help="Control steps (0.1 s) from each straight start.")
-@click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m")
+@click.option("--feature-count", "m", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
+              help="m, the features (markers) along the object")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Output .npz (written under a .part name and renamed when complete).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
@@ -126,7 +128,8 @@ def goals():
 @dlo_options(default="test")
 @click.option("--count", type=click.IntRange(1), default=100, show_default=True)
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
-@click.option("--features", "m", type=int, default=DEFAULT_FEATURES, show_default=True, help="m")
+@click.option("--feature-count", "m", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
+              help="m, the features (markers) along the object")
 @click.option("--motion-s", type=(float, float), default=MOTION_S, show_default=True,
               help="Range of the random motion before each goal, s.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True,

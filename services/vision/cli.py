@@ -40,7 +40,7 @@ def _ends(text: str | None) -> np.ndarray | None:
               help="calib.json from `dlo calibrate`; needed for device/file sources, overrides a bus frame's own camera.")
 @click.option("--task", type=click.Choice(list(TASKS)), default="2d", show_default=True,
               help="2d/real2d: table-plane positions (x, y); 3d: x, y, z from the depth image.")
-@click.option("--features", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
+@click.option("--feature-count", "features", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
               help="m, the number of markers on the object.")
 @click.option("--marker-radius-mm", type=click.FloatRange(min=0.5), default=None,
               help="radius of the spherical markers (default: what the frames say, else 11 mm).")
