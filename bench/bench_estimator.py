@@ -104,7 +104,7 @@ def bench_idle_gaps(model_path: Path, trials: int, gaps_s=(0.0, 0.001, 0.01)) ->
 
     from services.bus.typed import decode
     from services.estimator.adaptive import load_adaptive, OnlineConfig
-    from services.estimator.service import JacobianServer
+    from services.estimator.jacobian_server import JacobianServer
 
     torch.set_num_threads(1)
     server = JacobianServer(load_adaptive("3d", model_path, OnlineConfig(hold_off_s=0.0)))

@@ -123,7 +123,7 @@ def test_estimator_serves_learns_resets_logs_and_resumes(router, bus, model_file
 
 def test_invalid_query_payload_is_refused_in_process(model_file):
     from services.estimator.adaptive import AdaptiveJacobian
-    from services.estimator.service import JacobianServer
+    from services.estimator.jacobian_server import JacobianServer
 
     _, model = model_file
     server = JacobianServer(AdaptiveJacobian(model))

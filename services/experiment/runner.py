@@ -59,7 +59,7 @@ def jacobian_source(cfg: EvalConfig, m: int):
     key = ("estimator", cfg.task, str(cfg.model_path), cfg.online.model_dump_json())
     if key not in _CACHE:
         from services.estimator.adaptive import load_adaptive
-        from services.estimator.service import JacobianServer
+        from services.estimator.jacobian_server import JacobianServer
 
         _CACHE[key] = JacobianServer(load_adaptive(cfg.task, cfg.model_path, cfg.online), reset_on_new_goal=True)
     return _CACHE[key]

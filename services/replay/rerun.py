@@ -207,7 +207,7 @@ class _Rerun:
 
     def estimator(self, task: str):
         from services.estimator.adaptive import OnlineConfig, load_adaptive
-        from services.estimator.service import JacobianServer
+        from services.estimator.jacobian_server import JacobianServer
         from services.tuned import online_settings
 
         if self._estimator is not None and self._estimator.source is self.estimator_settings:

@@ -1,0 +1,114 @@
+"""The estimator's core behind the bus: a JacobianRequest in, a JacobianReply out, with the online update
+(eq. 14) before Ĵ^c, a reset to the offline weights on a new goal id, and the adapted weights in a state
+file. No bus inside: `dlo estimator` serves it, and the in-process harness and the replay's re-run call it.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from schemas.messages import JacobianReply, JacobianRequest
+from services.bus.typed import Invalid
+from services.estimator.adaptive import AdaptiveJacobian
+
+
+class JacobianServer:
+    """Request → reply, with the online update and goal resets; thread-safe. No bus inside."""
+
+    def __init__(self, estimator: AdaptiveJacobian, reset_on_new_goal: bool = True):
+        self.est = estimator
+        self.reset_on_new_goal = reset_on_new_goal
+        self.goal_id = ""
+        self.dirty = False
+        self.served = 0
+        self.refused = 0
+        self._lock = threading.Lock()
+        self._last: tuple[JacobianRequest, JacobianReply] | None = None  # the last request served and its reply
+
+    def rehearse(self) -> None:
+        """A dry run of the last request: decode, Ĵ at its state computed in full, encode; nothing learnt,
+        nothing kept (services/realtime.py Rehearsal: the next request then runs with warmer caches)."""
+        if self._last is None:
+            return
+        last, reply = self._last
+        request = JacobianRequest.model_validate_json(last.to_json_bytes())
+        with self._lock:
+            self.est.dry_run(request.positions, request.ends_pos, request.ends_quat, request.targets)
+        reply.to_json_bytes()
+
+    def _refuse(self, error: str) -> JacobianReply:
+        self.refused += 1
+        return JacobianReply(ok=False, error=error[:1000], model_version=self.est.version,
+                             update_count=self.est.update_count)
+
+    def handle(self, request: JacobianRequest | Invalid) -> JacobianReply:
+        if isinstance(request, Invalid):
+            return self._refuse(f"malformed request: {request.error}")
+        est = self.est
+        if request.task != est.task:
+            return self._refuse(f"this estimator serves task {est.task!r}, not {request.task!r}")
+        if len(request.positions) != est.m:
+            return self._refuse(f"{len(request.positions)} features; model {est.version} has m = {est.m}")
+        if not request.targets:
+            return self._refuse("no target features")
+        with self._lock:
+            try:
+                return self._serve(request)
+            except Exception as e:  # noqa: BLE001 - any bad input becomes an error reply, never a crash
+                return self._refuse(f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e))
+
+    def _serve(self, request: JacobianRequest) -> JacobianReply:
+        est = self.est
+        reset = False
+        if request.goal_id and request.goal_id != self.goal_id:
+            if self.reset_on_new_goal:
+                est.reset()
+                reset = self.dirty = True
+            self.goal_id = request.goal_id
+        updated, skipped = False, ""
+        state = (np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
+                 np.asarray(request.ends_quat, dtype=float))
+        if request.online and request.transition is not None:
+            t = request.transition
+            task_error = request.task_error if request.task_error is not None else np.zeros((len(request.targets), est.l))
+            updated = est.update(*state, request.targets, t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
+            skipped = "" if updated else est.last_skip_reason
+            self.dirty |= updated
+        J = est.jacobian(*state, request.targets)
+        if not np.isfinite(J).all():
+            raise ValueError("the Jacobian is not finite at this state")
+        self.served += 1
+        # 1e-7 (m/s)/(m/s) is far below the model's accuracy and halves the reply's JSON
+        reply = JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(), model_version=est.version,
+                              update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset,
+                              tick=request.tick)
+        self._last = (request, reply)
+        return reply
+
+    # --- the state file -------------------------------------------------------------------------------
+    def save(self, path: Path) -> None:
+        with self._lock:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(path.name + ".part.npz")
+            np.savez(tmp, weights=self.est.weights, update_count=self.est.update_count,
+                     elapsed_s=self.est.elapsed_s, goal_id=self.goal_id, model_version=self.est.version)
+            tmp.replace(path)
+            self.dirty = False
+
+    def load(self, path: Path) -> str:
+        """Resume from `path`; returns what happened (for the log)."""
+        if not path.exists():
+            return f"no state file at {path}: starting from the offline weights"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if str(z["model_version"]) != self.est.version:
+                    return f"state file {path} belongs to {z['model_version']}, not {self.est.version}: ignored"
+                with self._lock:
+                    self.est.restore(z["weights"], int(z["update_count"]), float(z["elapsed_s"]))
+                    self.goal_id = str(z["goal_id"])
+        except (OSError, KeyError, ValueError) as e:
+            return f"state file {path} unreadable ({e}): starting from the offline weights"
+        return f"resumed {path}: goal {self.goal_id!r}, {self.est.update_count} updates"
