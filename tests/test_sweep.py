@@ -54,10 +54,12 @@ def test_method_figures_pool_cases_and_weight_errors_by_successes():
 def test_a_sweep_writes_its_summary_and_an_interrupted_one_runs_only_what_is_missing(tmp_path):
     cfg = SweepConfig(task="2d", objects=1, goals_per_object=1, methods=["replay", "ours-offline"], seed=2, workers=1,
                       time_budget_s=3.0)
-    ran = []
-    summary = run_sweep(cfg, tmp_path, on_run=lambda m, o, s: ran.append((m, o)))
+    ran, cases = [], []
+    summary = run_sweep(cfg, tmp_path, on_run=lambda m, o, s: ran.append((m, o)),
+                        on_case=lambda m, o, c: cases.append((m, o, c["index"])))
     assert summary["objects"] == 1 and list(summary["methods"]) == ["replay", "ours-offline"]
     assert [m for m, _ in ran] == ["replay", "ours-offline"]
+    assert [(m, i) for m, _, i in cases] == [("replay", 0), ("ours-offline", 0)]
     f = summary["methods"]["ours-offline"]
     assert f["cases"] == 1 and len(f["objects"]) == 1
     assert json.loads((tmp_path / "summary.json").read_text())["methods"]["replay"]["cases"] == 1
@@ -68,8 +70,9 @@ def test_a_sweep_writes_its_summary_and_an_interrupted_one_runs_only_what_is_mis
     kept = tmp_path / "runs" / "replay" / "obj-0" / "cases.jsonl"
     mtime = kept.stat().st_mtime_ns
     (tmp_path / "runs" / "ours-offline" / "obj-0" / "summary.json").unlink()
-    again = run_sweep(cfg, tmp_path)
-    assert kept.stat().st_mtime_ns == mtime
+    cases.clear()
+    again = run_sweep(cfg, tmp_path, on_case=lambda m, o, c: cases.append(m))
+    assert kept.stat().st_mtime_ns == mtime and cases == ["ours-offline"]
     assert (tmp_path / "runs" / "ours-offline" / "obj-0" / "summary.json").exists()
     assert again["methods"] == summary["methods"]
 

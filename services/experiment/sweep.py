@@ -112,8 +112,11 @@ def plot_sweep(summary: dict, path: Path) -> None:
 
 
 def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str = "",
-              on_run: Callable[[str, str, dict], None] = lambda method, obj, summary: None) -> dict:
-    """Every method on every object's goals (skipping what `out` already holds); writes and returns the summary."""
+              on_run: Callable[[str, str, dict], None] = lambda method, obj, summary: None,
+              on_case: Callable[[str, str, dict], None] = lambda method, obj, case: None) -> dict:
+    """Every method on every object's goals (skipping what `out` already holds); writes and returns the summary.
+    `on_case(method, object, case)` as each case of a run ends, `on_run(method, object, summary)` as a run
+    ends or is found done."""
     from services.experiment.config import EvalConfig
     from services.experiment.report import summarize, write_outputs
     from services.experiment.runner import offline_model, run_cases
@@ -138,7 +141,8 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                     summary = json.loads(done.read_text())
                 else:
                     eval_cfg = EvalConfig.build(cfg.task, method, time_budget_s=cfg.time_budget_s)
-                    cases = run_cases(eval_cfg, goals_path, range(len(gf.goals)), pool)
+                    cases = run_cases(eval_cfg, goals_path, range(len(gf.goals)), pool,
+                                      lambda case, method=method: on_case(method, dlo.name, case))
                     rerun = shlex.join(["dlo", "eval", "--task", cfg.task, "--method", method, "--goals", str(goals_path),
                                         "--workers", str(cfg.workers), "--budget-s", f"{cfg.time_budget_s:g}", "--quiet",
                                         "--out", str(run_dir)])

@@ -55,14 +55,20 @@ def sweep(task, objects, goals_per_object, methods, seed, source, workers, time_
     cfg = SweepConfig(task=task, objects=objects, goals_per_object=goals_per_object, methods=names, seed=seed,
                       source=source, workers=workers, time_budget_s=time_budget_s)
     started = time.perf_counter()
-    with tqdm(total=len(sweep_objects(source, objects, seed)) * len(names), unit="run",
+    counted: dict[tuple[str, str], int] = {}  # cases of each run already on the bar
+    with tqdm(total=len(sweep_objects(source, objects, seed)) * len(names) * goals_per_object, unit="case",
               desc=f"sweep {task}", disable=quiet) as bar:
-        def on_run(method, obj, summary):
+        def on_case(method, obj, case):
+            counted[method, obj] = counted.get((method, obj), 0) + 1
             bar.update(1)
+            bar.set_postfix_str(f"{method} {obj}")
+
+        def on_run(method, obj, summary):  # a run found done adds its cases at once
+            bar.update(summary["cases"] - counted.get((method, obj), 0))
             bar.set_postfix_str(f"{method} {obj}: {summary['successes']}/{summary['cases']}")
 
         summary = run_sweep(cfg, out_dir, ray=ray_address, command=shlex.join(["dlo", "sweep", *sys.argv[2:]]),
-                            on_run=on_run)
+                            on_run=on_run, on_case=on_case)
     click.echo((out_dir / "table.md").read_text().rstrip())
     click.echo(f"{out_dir}: {summary['objects']} objects x {goals_per_object} goals, "
                f"{time.perf_counter() - started:.0f} s wall")
