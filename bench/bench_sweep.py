@@ -2,8 +2,9 @@
 a local Ray cluster against the local process pool (target: Ray ≤ 1.2 × the pool's wall time).
 
 Each sweep starts from an empty directory (goals made, every run done); both use --workers 2. Smaller
-sizes (--objects, --goals-per-object) measure the overhead quickly but are not the target's figure.
-The machine is shared: figures are noisy.
+sizes (--objects, --goals-per-object) measure the overhead quickly and judge the target by extrapolation
+(their seconds per goal x 1000, a slight overestimate: the workers' start is counted in). The machine is
+shared: figures are noisy.
 
     .venv/bin/python bench/bench_sweep.py [--objects 10] [--goals-per-object 100] [--no-ray]
 """
@@ -40,10 +41,16 @@ def main() -> int:
     args = parser.parse_args()
     full = (args.objects, args.goals_per_object) == (10, 100)
     pool = sweep_wall_s(args.objects, args.goals_per_object, ray=False)
-    met = pool <= TARGET_S or not full
-    print(f"{args.objects} objects x {args.goals_per_object} goals, local pool of 2: {pool:.0f} s wall "
-          f"({pool / TARGET_S:.2f} x the {TARGET_S:.0f} s target{'' if full else ', which is for 10 x 100'})"
-          f"{': ' + verdict(met) if full else ''}")
+    if full:
+        met = pool <= TARGET_S
+        print(f"10 objects x 100 goals, local pool of 2: {pool:.0f} s wall ({pool / TARGET_S:.2f} x the "
+              f"{TARGET_S:.0f} s target): {verdict(met)}")
+    else:
+        per_goal = pool / (args.objects * args.goals_per_object)
+        met = per_goal * 1000 <= TARGET_S
+        print(f"{args.objects} objects x {args.goals_per_object} goals, local pool of 2: {pool:.0f} s wall, "
+              f"{per_goal:.2f} s a goal; 10 x 100 at that rate: about {per_goal * 1000:.0f} s "
+              f"({per_goal * 1000 / TARGET_S:.2f} x the {TARGET_S:.0f} s target): {verdict(met)}")
     if not args.no_ray:
         ray = sweep_wall_s(args.objects, args.goals_per_object, ray=True)
         ratio = ray / pool
