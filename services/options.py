@@ -23,6 +23,13 @@ realtime_option = click.option(
          "what the system allowed (env DLO_REALTIME; `dlo up --realtime` sets it for the loop).")
 
 
+def check_twin_cameras(task: str, cameras: int) -> None:
+    """The twin renders a second view (CameraSetup.side_for_task) of the hanging object only: BadParameter otherwise."""
+    if cameras > 1 and task != "3d":
+        raise click.BadParameter("--cameras 2 is for --task 3d (the twin's side view of the hanging object)",
+                                 param_hint="--cameras")
+
+
 def given(name: str) -> bool:
     """Whether option `name` of the running command came from the command line or its environment variable."""
     source = click.get_current_context().get_parameter_source(name)

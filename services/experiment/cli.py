@@ -12,7 +12,7 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
-from services.options import ray_option
+from services.options import check_twin_cameras, ray_option
 from services.tuned import merged
 
 
@@ -176,8 +176,9 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     if features_source == "vision":
         fields["features"] = "vision"
     if cameras is not None:
-        if features_source != "vision" or (cameras > 1 and task != "3d"):
-            raise click.BadParameter("--cameras is for --features vision (2: --task 3d only)", param_hint="--cameras")
+        if features_source != "vision":
+            raise click.BadParameter("--cameras is for --features vision", param_hint="--cameras")
+        check_twin_cameras(task, cameras)
         fields["vision"] = merged(fields.get("vision") or {}, {"cameras": cameras})
     if model_path is not None:
         fields["model_path"] = model_path
@@ -195,7 +196,8 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     finished = out_dir / "cases.partial.jsonl"  # each case as it ends: an interrupted run keeps what finished
     kept = finished_cases(finished, indices) if resume else []
     finished.write_text("".join(json.dumps(case) + "\n" for case in kept))
-    todo = [i for i in indices if i not in {case["index"] for case in kept}]
+    kept_indices = {case["index"] for case in kept}
+    todo = [i for i in indices if i not in kept_indices]
     started = time.perf_counter()
     with tqdm(total=len(indices), initial=len(kept), unit="case", desc=f"{task} {method}", disable=quiet) as bar:
         done = {"ok": sum(bool(case["success"]) for case in kept)}

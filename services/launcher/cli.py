@@ -20,7 +20,7 @@ from services.launcher.compose import DEFAULT_COMPOSE
 from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, security_variables,
                                     start_detached, stop_stack)
 from services.launcher.supervisor import ROOT, Supervisor
-from services.options import bus_options
+from services.options import bus_options, check_twin_cameras
 
 compose_option = click.option("--compose", "compose_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
                               default=DEFAULT_COMPOSE, show_default=False, help="Stack description (default deploy/compose.yaml).")
@@ -37,13 +37,6 @@ run_dir_option = click.option("--run-dir", type=click.Path(file_okay=False, path
 
 def _run_dir(run_dir: Path | None, cfg: BusConfig) -> Path:
     return run_dir or default_run_dir(cfg.connect[0], cfg.rig)
-
-
-def _cameras(cameras: int, task: str) -> int:
-    if cameras > 1 and task != "3d":
-        raise click.BadParameter("--cameras 2 is for --task 3d (the side view of the hanging object)",
-                                 param_hint="--cameras")
-    return cameras
 
 
 def print_state(state: dict) -> None:
@@ -99,7 +92,8 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
     endpoint = bus_config.connect[0]
     try:
         security = security_variables(endpoint, run_dir, secure, insecure)
-        features = features_variables(features_source, _cameras(cameras, task))
+        check_twin_cameras(task, cameras)
+        features = features_variables(features_source, cameras)
     except StackError as e:
         click.echo(str(e), err=True)
         sys.exit(2)
@@ -187,7 +181,8 @@ def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, features_sour
       dlo demo --features vision --clock sim           vision in the loop, lockstep
     """
     try:
-        features = features_variables(features_source, _cameras(cameras, task))
+        check_twin_cameras(task, cameras)
+        features = features_variables(features_source, cameras)
     except StackError as e:
         raise click.UsageError(str(e)) from None
     t0 = time.monotonic()

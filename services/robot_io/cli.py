@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options, ray_option, realtime_option
+from services.options import bus_options, check_twin_cameras, ray_option, realtime_option
 from services.robot_io.goals import MOTION_S
 from services.robot_io.options import dlo_options
 
@@ -72,8 +72,9 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
         except UR5SetupError as e:  # no robot, or the table file lacks what the task needs: exit 1, say why
             raise click.ClickException(str(e)) from None
         return
-    if cameras > 1 and (not camera or task != "3d"):
-        raise click.BadParameter("--cameras 2 is for --camera with --task 3d", param_hint="--cameras")
+    check_twin_cameras(task, cameras)
+    if cameras > 1 and not camera:
+        raise click.BadParameter("--cameras 2 is for --camera", param_hint="--cameras")
     robot = make_robot(backend, task, dlo=dlo, features=m)
     serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz, cameras=cameras), bus_config,
           realtime=rt)

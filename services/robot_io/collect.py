@@ -17,7 +17,7 @@ from tqdm import tqdm
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
 from services.robot_io.dataset import Dataset, save_dataset
 from services.robot_io.motion import MotionConfig, RandomMotion
-from services.robot_io.parallel import cached_twin, imap_spawn, ordered
+from services.robot_io.parallel import WorkerPool, cached_twin, ordered
 from services.robot_io.twin.catalogue import DLOParams
 
 MAX_REFUSED_IN_A_ROW = 10
@@ -96,8 +96,8 @@ def collect(cfg: CollectConfig, objects: list[DLOParams], out: str | Path | None
     jobs = [(i, cfg_json, objects[o].model_dump_json(), o, ep, n) for i, (o, ep, n) in enumerate(units)]
     started = time.perf_counter()
     with tqdm(total=len(objects) * cfg.samples_per_dlo, unit="sample", disable=not progress,
-              desc=f"collect {cfg.task}") as bar:
-        parts = ordered(imap_spawn(_run_unit, jobs, cfg.workers, ray), len(jobs), lambda r: bar.update(len(r["x"])))
+              desc=f"collect {cfg.task}") as bar, WorkerPool(min(cfg.workers, len(jobs)), ray) as pool:
+        parts = ordered(pool.imap(_run_unit, jobs), len(jobs), lambda r: bar.update(len(r["x"])))
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     meta = {
         "task": cfg.task, "m": cfg.features, "seed": cfg.seed, "samples_per_dlo": cfg.samples_per_dlo,

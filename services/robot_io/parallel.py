@@ -73,12 +73,6 @@ class WorkerPool:
         self.close()
 
 
-def imap_spawn(fn: Callable, jobs: list, workers: int, ray: str | None = None) -> Iterator:
-    """One batch on a WorkerPool of its own (at most one process per job)."""
-    with WorkerPool(min(workers, max(1, len(jobs))), ray) as pool:
-        yield from pool.imap(fn, jobs)
-
-
 def ordered(results: Iterable[tuple[int, object]], n: int, on_each: Callable[[object], None] = lambda r: None) -> list:
     """Collect (index, result) pairs arriving in any order into a list by index."""
     out: list = [None] * n

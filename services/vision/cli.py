@@ -10,7 +10,7 @@ import click
 import numpy as np
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options
+from services.options import bus_options, check_twin_cameras
 
 
 def _vector(text: str, n: int, what: str) -> np.ndarray:
@@ -129,9 +129,8 @@ def check(task, dlo_name, dlo_seed, frames, seed, cameras, quiet):
     """
     from services.vision.check import run_check
 
+    check_twin_cameras(task, cameras)
     try:
-        if cameras > 1 and task != "3d":
-            raise ValueError("--cameras 2 is for --task 3d")
         result = run_check(task, dlo_name, dlo_seed, frames, seed, progress=not quiet, cameras=cameras)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
