@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from services.experiment.config import EvalConfig
-from services.experiment.runner import run_cases
+from services.experiment.runner import run_cases, run_sequence
 from services.experiment.sweep import (SweepConfig, interval_across_objects, method_figures, run_sweep,
                                        sweep_objects)
 from services.robot_io.goals import make_goals
@@ -104,3 +104,26 @@ def test_a_pool_kept_across_batches_gives_what_this_process_gives(tmp_path):
     for a, b in zip(run_cases(cfg, tmp_path / "goals.json", [0, 1]), on_pool):
         np.testing.assert_array_equal(a["errors_m"], b["errors_m"])
         assert a["final_positions"] == b["final_positions"]
+
+
+def test_a_sequence_sweep_runs_each_objects_goals_one_after_another_side_by_side(tmp_path):
+    """--sequence: per object, the cases `dlo eval --sequence` gives (the second goal starts where the first
+    left the object, not from the straight start), with the objects on two workers."""
+    cfg = SweepConfig(task="2d", objects=2, goals_per_object=2, methods=["replay"], seed=4, workers=2,
+                      time_budget_s=2.0, sequence=True)
+    seen = []
+    summary = run_sweep(cfg, tmp_path, on_case=lambda m, o, c: seen.append((o, c["index"])))
+    assert summary["sequence"] is True and summary["methods"]["replay"]["cases"] == 4
+    assert sorted(seen) == sorted((o.name, i) for o in sweep_objects("random", 2, 4) for i in (0, 1))
+    eval_cfg = EvalConfig.build("2d", "replay", time_budget_s=2.0)
+    for k in range(2):
+        goals = tmp_path / "objects" / f"obj-{k}" / "goals.json"
+        run = tmp_path / "runs" / "replay" / f"obj-{k}"
+        record = json.loads((run / "summary.json").read_text())
+        assert record["sequence"] is True and "--sequence" in record["command"].split()
+        swept = [json.loads(line) for line in (run / "cases.jsonl").read_text().splitlines()]
+        here = run_sequence(eval_cfg, goals, [0, 1])
+        fresh = run_cases(eval_cfg, goals, [1])[0]
+        for a, b in zip(swept, here):
+            np.testing.assert_array_equal(a["errors_m"], b["errors_m"])
+        assert swept[1]["errors_m"][0] != fresh["errors_m"][0]  # not from the straight start

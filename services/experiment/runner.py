@@ -31,7 +31,7 @@ from services.robot_io.pose_servo import pose_velocity
 from services.experiment.vision_loop import VisionLoop, predicted_motion
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
-from services.robot_io.parallel import WorkerPool, cached_twin
+from services.robot_io.parallel import WorkerPool, cached_twin, ordered
 
 _CACHE: dict = {}  # per process: goals files and estimators, reused across the cases a worker runs
 
@@ -293,6 +293,27 @@ def run_sequence(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int]
         on_case(case)
         cases.append(case)
     return cases
+
+
+def _sequence_job(job: tuple) -> list[dict]:
+    cfg_json, goals_path, indices = job
+    import torch
+
+    torch.set_num_threads(1)
+    return run_sequence(EvalConfig.model_validate_json(cfg_json), goals_path, indices)
+
+
+def run_sequences(jobs: list[tuple[EvalConfig, Path, Iterable[int]]], pool: WorkerPool) -> list[list[dict]]:
+    """Several sequences (config, goals file, indices), each on one object, side by side on `pool`: each
+    sequence's cases, in the order of `jobs`."""
+    packed = [(i, (cfg.model_dump_json(), str(Path(path).resolve()), [int(k) for k in indices]))
+              for i, (cfg, path, indices) in enumerate(jobs)]
+    return ordered(pool.imap(_indexed_sequence_job, packed), len(packed))
+
+
+def _indexed_sequence_job(job: tuple) -> tuple[int, list[dict]]:
+    i, inner = job
+    return i, _sequence_job(inner)
 
 
 def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], pool: WorkerPool | None = None,

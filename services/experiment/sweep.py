@@ -2,6 +2,7 @@
 
     out/objects/obj-<k>/goals.json     the object's goals (as `dlo goals make`, seed S + k)
     out/runs/<method>/obj-<k>/         one `dlo eval` run per object and method (cases.jsonl, summary.json, ...)
+                                       (--sequence: the object's goals one after another, as `dlo eval --sequence`)
     out/summary.json, table.md, success.png
 
 Resumable: goals files and finished runs are kept, so an interrupted sweep runs only what is missing (a
@@ -35,6 +36,9 @@ class SweepConfig(BaseModel):
                                                         "the training ranges of length, stiffness and curvature")
     workers: int = Field(2, ge=1, le=64)
     time_budget_s: float = Field(30.0, gt=0, description="control time per goal, s of sim time (the paper: 30 s)")
+    sequence: bool = Field(False, description="run each object's goals one after another, each from where the last "
+                                              "one left the object (the first from the straight start), as an "
+                                              "operator's session; the objects run side by side on the workers")
 
 
 def sweep_objects(source: ObjectSource, count: int, seed: int) -> list[DLOParams]:
@@ -115,49 +119,79 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
               on_run: Callable[[str, str, dict], None] = lambda method, obj, summary: None,
               on_case: Callable[[str, str, dict], None] = lambda method, obj, case: None) -> dict:
     """Every method on every object's goals (skipping what `out` already holds); writes and returns the summary.
-    `on_case(method, object, case)` as each case of a run ends, `on_run(method, object, summary)` as a run
-    ends or is found done."""
-    from services.experiment.config import EvalConfig
-    from services.experiment.report import summarize, write_outputs
-    from services.experiment.runner import offline_model, run_cases
+    `on_case(method, object, case)` as each case of a run ends (--sequence: as each object's sequence ends),
+    `on_run(method, object, summary)` as a run ends or is found done."""
+    from services.experiment.runner import run_cases, run_sequences
     from services.robot_io.goals import load_goals, make_goals
     from services.robot_io.parallel import WorkerPool
 
     out.mkdir(parents=True, exist_ok=True)
     objects = sweep_objects(cfg.source, cfg.objects, cfg.seed)
-    per_method: dict[str, list[dict]] = {m: [] for m in cfg.methods}
+    runs: dict[tuple[str, int], dict] = {}
     with WorkerPool(cfg.workers, ray) as pool:  # one for the whole sweep: its workers start once
+        goals_paths = []
         for k, dlo in enumerate(objects):
             goals_path = out / "objects" / f"obj-{k}" / "goals.json"
             if not goals_path.exists():
                 goals_path.parent.mkdir(parents=True, exist_ok=True)
-                gf = make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool)
-                gf.save(goals_path)
-            gf = load_goals(goals_path)
+                make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool).save(goals_path)
+            goals_paths.append(goals_path)
+        todo = []
+        for k, dlo in enumerate(objects):
             for method in cfg.methods:
-                run_dir = out / "runs" / method / f"obj-{k}"
-                done = run_dir / "summary.json"
+                done = out / "runs" / method / f"obj-{k}" / "summary.json"
                 if done.exists():
-                    summary = json.loads(done.read_text())
+                    runs[method, k] = json.loads(done.read_text())
+                    on_run(method, dlo.name, runs[method, k])
                 else:
-                    eval_cfg = EvalConfig.build(cfg.task, method, time_budget_s=cfg.time_budget_s)
-                    cases = run_cases(eval_cfg, goals_path, range(len(gf.goals)), pool,
-                                      lambda case, method=method: on_case(method, dlo.name, case))
-                    rerun = shlex.join(["dlo", "eval", "--task", cfg.task, "--method", method, "--goals", str(goals_path),
-                                        "--workers", str(cfg.workers), "--budget-s", f"{cfg.time_budget_s:g}", "--quiet",
-                                        "--out", str(run_dir)])
-                    samples, version = offline_model(eval_cfg)
-                    summary = summarize(cases, task=cfg.task, method=method, offline_samples=samples, model_version=version,
-                                        tolerance_m=eval_cfg.tolerance_m, time_budget_s=eval_cfg.time_budget_s,
-                                        goals=str(goals_path), object=dlo.name, command=rerun, sweep_command=command,
-                                        parameters=json.loads(eval_cfg.model_dump_json()))
-                    write_outputs(run_dir, cases, summary)
-                per_method[method].append(summary)
-                on_run(method, dlo.name, summary)
+                    todo.append((method, k))
+        if cfg.sequence:  # each object's sequence is one job: the objects run side by side
+            jobs = [(_eval_config(cfg, method), goals_paths[k], range(len(load_goals(goals_paths[k]).goals)))
+                    for method, k in todo]
+            for (method, k), cases in zip(todo, run_sequences(jobs, pool)):
+                for case in cases:
+                    on_case(method, objects[k].name, case)
+                runs[method, k] = _write_run(cfg, out, method, k, objects[k], goals_paths[k], cases, command)
+                on_run(method, objects[k].name, runs[method, k])
+        else:
+            for method, k in todo:
+                gf = load_goals(goals_paths[k])
+                cases = run_cases(_eval_config(cfg, method), goals_paths[k], range(len(gf.goals)), pool,
+                                  lambda case, method=method, k=k: on_case(method, objects[k].name, case))
+                runs[method, k] = _write_run(cfg, out, method, k, objects[k], goals_paths[k], cases, command)
+                on_run(method, objects[k].name, runs[method, k])
     summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
-               "seed": cfg.seed, "command": command, "config": cfg.model_dump(),
-               "methods": {m: method_figures(runs) for m, runs in per_method.items()}}
+               "seed": cfg.seed, "sequence": cfg.sequence, "command": command, "config": cfg.model_dump(),
+               "methods": {m: method_figures([runs[m, k] for k in range(len(objects))]) for m in cfg.methods}}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "table.md").write_text(sweep_table(summary))
     plot_sweep(summary, out / "success.png")
+    return summary
+
+
+def _eval_config(cfg: SweepConfig, method: str):
+    from services.experiment.config import EvalConfig
+
+    return EvalConfig.build(cfg.task, method, time_budget_s=cfg.time_budget_s)
+
+
+def _write_run(cfg: SweepConfig, out: Path, method: str, k: int, dlo: DLOParams, goals_path: Path, cases: list[dict],
+               command: str) -> dict:
+    """One method's run on object k, written as `dlo eval` writes it (with the command that re-runs it); its summary."""
+    from services.experiment.report import summarize, write_outputs
+    from services.experiment.runner import offline_model
+
+    run_dir = out / "runs" / method / f"obj-{k}"
+    eval_cfg = _eval_config(cfg, method)
+    parallel = [] if cfg.sequence else ["--workers", str(cfg.workers)]
+    rerun = shlex.join(["dlo", "eval", "--task", cfg.task, "--method", method, "--goals", str(goals_path), *parallel,
+                        *(["--sequence"] if cfg.sequence else []), "--budget-s", f"{cfg.time_budget_s:g}", "--quiet",
+                        "--out", str(run_dir)])
+    samples, version = offline_model(eval_cfg)
+    summary = summarize(cases, task=cfg.task, method=method, offline_samples=samples, model_version=version,
+                        tolerance_m=eval_cfg.tolerance_m, time_budget_s=eval_cfg.time_budget_s,
+                        **({"sequence": True} if cfg.sequence else {}),
+                        goals=str(goals_path), object=dlo.name, command=rerun, sweep_command=command,
+                        parameters=json.loads(eval_cfg.model_dump_json()))
+    write_outputs(run_dir, cases, summary)
     return summary
