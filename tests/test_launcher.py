@@ -193,3 +193,16 @@ def test_a_stack_that_cannot_start_says_why(tmp_path):
     assert "broken exited with code 2 while starting" in r.stderr and "No such command" in r.stderr
     state = read_state(run_dir)
     assert state["state"] == "failed" and not pid_alive(state["services"]["router"]["pid"])
+
+
+def test_dlo_seed_names_the_object_goals_make_draws_and_a_wrong_name_fails_before_anything_starts():
+    import click
+
+    from services.launcher.cli import object_name
+    from services.robot_io.twin.catalogue import ood_dlo, random_dlo, resolve_dlo
+
+    assert resolve_dlo("random-7") == [random_dlo(7)] and resolve_dlo("ood-3") == [ood_dlo(3)]
+    assert resolve_dlo("random-7") == resolve_dlo("test", seed=7)   # --dlo random-7 is --dlo-seed 7
+    assert object_name("test", 7) == "random-7" and object_name("train-3", None) == "train-3"
+    with pytest.raises(click.BadParameter, match="random-N"):
+        object_name("randon-7", None)

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, Field
 
+from schemas.tasks import TaskSpec
+from services.controller.control_law import axis_limits
 from services.robot_io.pose_servo import PoseServo
 
 
@@ -27,6 +29,12 @@ class Approach(BaseModel):
     done_rad: float = Field(0.1, gt=0, description="... and of their orientations, rad, end it")
     min_bend: float = Field(0.05, gt=0, description="planar: an object whose features all lie within this × L of its "
                                                      "chord counts as straight, and the start phase bends it instead")
+    first_above_m: float | None = Field(None, gt=0, description="3D: a goal whose task error is over this starts with "
+                                                                "the approach, m (None: never; eq. 13 from the start)")
+
+    def servo_limits(self, task: TaskSpec):
+        """The servo's per-DoF bounds (n,): m/s on linear axes, rad/s on angular ones."""
+        return axis_limits(task, self.servo.max_linear_m_s, self.servo.max_angular_rad_s)
 
 
 def is_bent(positions: np.ndarray, length_m: float, min_bend: float) -> bool:

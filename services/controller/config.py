@@ -13,7 +13,9 @@ from services.controller.approach import Approach
 from services.controller.crossing import Crossing
 from services.controller.scoring import GoalScore
 from services.controller.start_phase import StartPhase
+from services.controller.limits_in_law import StretchLimit
 from services.controller.stuck import StuckCheck
+from services.controller.twist import TwistLimit
 from services.rig_limits import twin_rig
 
 
@@ -66,6 +68,10 @@ class ControllerConfig(BaseModel):
     stuck: StuckCheck = Field(default_factory=StuckCheck,
                               description="recover when eq. 13 stops making progress far from the goal (off by default)")
     refusals: Refusals = Field(default_factory=Refusals, description="after a refused step (off by default)")
+    stretch: StretchLimit = Field(default_factory=StretchLimit,
+                                  description="eq. 13 solved without stretching at the rig's largest end separation (off by default)")
+    twist: TwistLimit = Field(default_factory=TwistLimit,
+                              description="3D: the object's twist followed, bounded and unwound (off by default)")
     stop_when: Literal["settled", "budget"] = Field(
         "settled", description="settled: a goal succeeds once its error settled under the tolerance; "
                                "budget: it always runs its whole time budget, as the paper scored")
@@ -88,6 +94,10 @@ class ControllerConfig(BaseModel):
         """The workspace box (low, high), m: the rig's (services/rig_limits.py) unless set here."""
         rig = twin_rig(self.task)
         return self.workspace_min_m or rig.workspace_min_m, self.workspace_max_m or rig.workspace_max_m
+
+    def separation_m(self, length_m: float) -> tuple[float, float]:
+        """(closest, furthest) the rig lets the ends be for an object of `length_m`, m."""
+        return twin_rig(self.task).separation_m(length_m)
 
     def goal_score(self, tolerance_m: float, time_budget_s: float) -> GoalScore:
         """The running score of a goal under these settings (it says when the goal ends)."""

@@ -30,7 +30,9 @@ from services.controller.approach import is_bent
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
 from services.controller.scoring import target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity
+from services.controller.limits_in_law import separation_rate_row, within_limits
 from services.controller.stuck import stuck_reason
+from services.controller.twist import twist_rate_row, unwrapped_twist_rad, untwist_velocity, wrapped_twist_rad
 from services.controller.validation import ValidGoal, observed_length_m
 from services.robot_io.pose_servo import end_poses_reached, pose_velocity, shape_end_poses
 
@@ -147,6 +149,7 @@ class GoalStepper:
         self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None  # of the approach under way
         self.track_times_s: list[float] = []
         self.track_errors_m: list[float] = []
+        self.twist_rad: float | None = None  # 3D, TwistLimit on: the object's twist, followed tick by tick
 
     @property
     def tracking(self) -> bool:
@@ -169,6 +172,9 @@ class GoalStepper:
 
     def command(self, sample: Sample, jacobian: np.ndarray, elapsed_s: float) -> np.ndarray:
         """ṙ (n,) of this tick's stage: a manoeuvre or eq. 13 on Ĵᶜ; ValueError from the law."""
+        if self.cfg.twist.enabled and not self.planar:
+            wrapped = wrapped_twist_rad(sample.positions, sample.ends_pos, sample.ends_quat)
+            self.twist_rad = wrapped if self.twist_rad is None else unwrapped_twist_rad(self.twist_rad, wrapped)
         if not self.stage:  # the first tick
             self._begin(sample, elapsed_s)
         r_dot = None
@@ -213,14 +219,29 @@ class GoalStepper:
         self._after_manoeuvre(sample, elapsed_s)
 
     def _after_manoeuvre(self, sample: Sample, elapsed_s: float) -> None:
-        """The approach when it applies (planar: the object is bent, not straight); else the start phase or eq. 13."""
+        """The approach when it applies (planar: the object is bent, not straight; 3D: the goal is far, or the
+        object twisted past the limit); else the start phase or eq. 13."""
         approach = self.cfg.approach
         if (self.planar and approach.enabled and self.whole
                 and is_bent(sample.positions, self._length(sample), approach.min_bend)):
             self._begin_approach(sample, elapsed_s, "the object is bent: driving the ends to the poses the goal's "
                                                     "shape implies", "approach")
+        elif not self.planar and self.whole and (why := self._spatial_approach_reason(sample)):
+            self._begin_approach(sample, elapsed_s, f"{why}: driving the ends to the poses the goal's shape implies",
+                                 "approach")
         else:
             self._enter("start" if self.start_target is not None else "tracking", elapsed_s)
+
+    def _spatial_approach_reason(self, sample: Sample) -> str:
+        """Why a spatial goal starts with the approach ("" when it does not)."""
+        far = self.cfg.approach.first_above_m
+        err = task_error_norm(self.task_error(sample))
+        if far is not None and err > far:
+            return f"the goal is {err * 100:.0f} cm away (over {far * 100:g} cm)"
+        twist = self.cfg.twist
+        if twist.enabled and abs(self.twist_rad) > twist.max_rad:
+            return f"the object is twisted {self.twist_rad:+.1f} rad (limit {twist.max_rad:g})"
+        return ""
 
     def _begin_approach(self, sample: Sample, elapsed_s: float, reason: str, stage: str) -> None:
         self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
@@ -262,7 +283,8 @@ class GoalStepper:
         self.track_times_s.append(elapsed_s)
         self.track_errors_m.append(task_error_norm(delta))
         stuck = self.cfg.stuck
-        if self.recoveries < stuck.max_recoveries and (self.planar or self.whole):
+        time_left_s = self.goal.time_budget_s - elapsed_s
+        if self.recoveries < stuck.max_recoveries and (self.planar or self.whole) and time_left_s >= stuck.min_time_left_s:
             why = stuck_reason(self.track_times_s, self.track_errors_m, self.goal.tolerance_m, stuck)
             if why:
                 self.recoveries += 1
@@ -276,7 +298,20 @@ class GoalStepper:
                 r_dot = self._recover(sample, elapsed_s)
                 if r_dot is not None:
                     return r_dot
-        return self.cfg.law.command(self.task, jacobian, delta)
+        return within_limits(lambda J: self.cfg.law.command(self.task, J, delta), jacobian, self._limits_at_bound(sample))
+
+    def _limits_at_bound(self, sample: Sample) -> list[tuple[np.ndarray, float]]:
+        """The object's limits eq. 13 must not push past this tick (services/controller/limits_in_law.py)."""
+        at_bound = []
+        stretch = self.cfg.stretch
+        if stretch.enabled:
+            furthest = self.cfg.separation_m(self._length(sample))[1]
+            if float(np.linalg.norm(sample.ends_pos[1] - sample.ends_pos[0])) >= furthest - stretch.margin_m:
+                at_bound.append((separation_rate_row(self.task, sample.ends_pos), 1.0))
+        twist = self.cfg.twist
+        if twist.enabled and not self.planar and abs(self.twist_rad) >= twist.max_rad:
+            at_bound.append((twist_rate_row(self.task, sample.ends_quat), float(np.sign(self.twist_rad))))
+        return at_bound
 
     def _recover(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
         """ṙ of the recovery under way, or None once it is over (the next stage has been entered)."""
@@ -287,12 +322,22 @@ class GoalStepper:
     def _approach(self, sample: Sample, elapsed_s: float) -> np.ndarray | None:
         """ṙ toward the end poses of the goal's shape, or None once they are reached (eq. 13 from then on)."""
         cfg = self.cfg.approach
+        twist = self.cfg.twist
+        unwinding = twist.enabled and not self.planar
+        if unwinding:  # the roll is the twist's to set: each tick's target keeps the grippers' roll as it is
+            self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
         pos, quat = self.end_pose_target
-        if (end_poses_reached(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.done_m, cfg.done_rad)
+        untwisted = not unwinding or abs(self.twist_rad) <= twist.done_rad
+        if ((untwisted and end_poses_reached(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.done_m,
+                                             cfg.done_rad))
                 or elapsed_s - self.stage_since_s >= cfg.max_s - 1e-9):
             self._enter("tracking", elapsed_s)
             return None
-        return pose_velocity(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.servo)
+        r_dot = pose_velocity(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.servo)
+        if unwinding:
+            r_dot = bound_velocity(r_dot + untwist_velocity(self.task, sample.ends_quat, self.twist_rad, twist),
+                                   cfg.servo_limits(self.task))
+        return r_dot
 
     def _avoid_refused(self, sample: Sample, r_dot: np.ndarray, elapsed_s: float) -> np.ndarray:
         cfg = self.cfg.refusals

@@ -20,6 +20,8 @@ class StuckCheck(BaseModel):
     min_drop: float = Field(0.1, gt=0, lt=1, description="by at least this share of its earlier best")
     above_tolerance: float = Field(1.0, gt=0, description="only while the error is over this × the goal's tolerance")
     max_recoveries: int = Field(2, ge=0, description="recoveries per goal; after that eq. 13 runs to the end")
+    min_time_left_s: float = Field(0.0, ge=0, description="no recovery starts with less than this of the goal's "
+                                                          "budget left (it could only leave the object further away), s")
 
 
 def stalled(times_s: np.ndarray, errors_m: np.ndarray, window_s: float, min_drop: float) -> bool:

@@ -9,7 +9,6 @@ methods the services implement (ours, ours-offline) run this way.
 from __future__ import annotations
 
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -31,21 +30,22 @@ from services.experiment.config import EvalConfig
 from services.experiment.runner import bend_sign, last_window
 from services.processes import free_port, stop_process, wait_for_port
 from services.robot_io.goals import GoalsFile, load_goals
-from services.robot_io.twin.catalogue import CATALOGUE, DLOParams, random_dlo
+from services.robot_io.twin.catalogue import DLOParams, resolve_one
 
 ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 60.0
 
 
 def object_options(obj: DLOParams) -> list[str]:
-    """The `--dlo`/`--dlo-seed` options that make robot_io simulate exactly this object."""
-    if obj.name in CATALOGUE and CATALOGUE[obj.name] == obj:
-        return ["--dlo", obj.name]
-    seed = re.fullmatch(r"random-(\d+)", obj.name)
-    if seed and random_dlo(int(seed.group(1))) == obj:
-        return ["--dlo-seed", seed.group(1)]
-    raise ValueError(f"--via-bus needs an object robot_io can name (the catalogue or --dlo-seed); "
-                     f"the goals file holds {obj.name!r} with other parameters")
+    """The `--dlo` option that makes robot_io simulate exactly this object (a catalogue name, random-N, ood-N)."""
+    try:
+        named = resolve_one(obj.name)
+    except ValueError:
+        named = None
+    if named != obj:
+        raise ValueError(f"--via-bus needs an object robot_io can name (the catalogue, random-N or ood-N); "
+                         f"the goals file holds {obj.name!r} with other parameters")
+    return ["--dlo", obj.name]
 
 
 def estimator_options(cfg: EvalConfig) -> list[str]:

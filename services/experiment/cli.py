@@ -163,8 +163,9 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     from services.robot_io.parallel import WorkerPool
 
     base = json.loads(config_path.read_text()) if config_path else {}
-    if "parameters" in base and "command" in base:  # a run's summary.json: the very settings it ran with
-        base = base["parameters"]
+    if "parameters" in base and "command" in base:  # a run's summary.json: the very settings it ran with, and
+        # for a setting added since, its model default (the behaviour before it existed), not today's tuned value
+        base = json.loads(EvalConfig.model_validate(base["parameters"]).model_dump_json())
     over: dict = {}
     for opt, path, _, _ in PARAMETERS:
         _set(over, path, params[path.replace(".", "__")])

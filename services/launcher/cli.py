@@ -35,6 +35,19 @@ run_dir_option = click.option("--run-dir", type=click.Path(file_okay=False, path
                               help="State and logs of the stack (default ~/.local/state/dlo/<rig>-<host>-<port>).")
 
 
+def object_name(dlo_name: str, dlo_seed: int | None) -> str:
+    """The --dlo every service of the stack gets: the name given, or random-N for --dlo-seed N; checked here,
+    so a typo fails before anything starts."""
+    from services.robot_io.twin.catalogue import resolve_one
+
+    name = dlo_name if dlo_seed is None else f"random-{dlo_seed}"
+    try:
+        resolve_one(name)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--dlo") from None
+    return name
+
+
 def _run_dir(run_dir: Path | None, cfg: BusConfig) -> Path:
     return run_dir or default_run_dir(cfg.connect[0], cfg.rig)
 
@@ -51,6 +64,9 @@ def print_state(state: dict) -> None:
 @click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
               help="wall: real time at 10 Hz; sim: the twin steps in lockstep with the controller.")
 @click.option("--dlo", "dlo_name", default="test", show_default=True, help="The twin's object (see `dlo goals make --help`).")
+@click.option("--dlo-seed", type=click.IntRange(0), default=None,
+              help="The twin's object drawn from the training distribution with this seed, as `dlo goals make "
+                   "--dlo-seed N` draws it (overrides --dlo; the same as --dlo random-N).")
 @click.option("--record-dir", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/recordings"),
               show_default=True, help="Where the recorder writes its MCAP files.")
 @click.option("--foreground", is_flag=True, help="Supervise from this terminal until Ctrl-C (default: in the background).")
@@ -68,7 +84,7 @@ def print_state(state: dict) -> None:
 @compose_option
 @run_dir_option
 @bus_options
-def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, features_source, cameras,
+def up(task, clock, dlo_name, dlo_seed, record_dir, foreground, timeout_s, secure, insecure, realtime, features_source, cameras,
        compose_path, run_dir, bus_config: BusConfig):
     """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with
     --features vision).
@@ -81,6 +97,7 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
     Examples:
       dlo up --task 2d                                 real time, on tcp/127.0.0.1:7447
       dlo up --task 2d --clock sim --record-dir runs/a
+      dlo up --task 3d --dlo-seed 7                    another object: goals from `dlo goals make --dlo-seed 7`
       dlo up --task 2d --features vision               the controller follows the camera, not ground truth
       dlo up --task 3d --features vision --cameras 2   two cameras, fused
       dlo up --task 2d --realtime                      the loop at real-time priority (see its logs)
@@ -90,6 +107,7 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
     """
     run_dir = _run_dir(run_dir, bus_config)
     endpoint = bus_config.connect[0]
+    dlo_name = object_name(dlo_name, dlo_seed)
     try:
         security = security_variables(endpoint, run_dir, secure, insecure)
         check_twin_cameras(task, cameras)
@@ -156,6 +174,8 @@ def _free_endpoint() -> str:
 @click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True)
 @click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True)
 @click.option("--dlo", "dlo_name", default="test", show_default=True, help="The twin's object.")
+@click.option("--dlo-seed", type=click.IntRange(0), default=None,
+              help="The twin's object drawn with this seed (as `dlo up --dlo-seed`; overrides --dlo).")
 @click.option("--seed", type=int, default=2, show_default=True, help="Seed of the goal `dlo goals make` draws.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
               show_default=True, help="Goals file, recordings and logs of the run.")
@@ -164,7 +184,7 @@ def _free_endpoint() -> str:
 @features_option
 @cameras_option
 @compose_option
-def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, features_source, cameras, compose_path):
+def demo(task, clock, dlo_name, dlo_seed, seed, out_dir, connect, timeout_s, features_source, cameras, compose_path):
     """The whole system once: up, a feasible goal, wait for success, report, down (< 3 minutes).
 
     \b
@@ -180,6 +200,7 @@ def demo(task, clock, dlo_name, seed, out_dir, connect, timeout_s, features_sour
       dlo demo                                         real time, ground-truth features
       dlo demo --features vision --clock sim           vision in the loop, lockstep
     """
+    dlo_name = object_name(dlo_name, dlo_seed)
     try:
         check_twin_cameras(task, cameras)
         features = features_variables(features_source, cameras)

@@ -87,6 +87,12 @@ def x_axis(q: np.ndarray) -> np.ndarray:
     return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)], axis=-1)
 
 
+def y_axis(q: np.ndarray) -> np.ndarray:
+    """World direction of the frame's y axis (the object's normal at a gripper)."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack([2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)], axis=-1)
+
+
 def integrate_pose(pos: np.ndarray, quat: np.ndarray, twist: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Pose after moving with a constant world-frame twist [v, ω] for dt_s (exact for constant twists)."""
     twist = np.asarray(twist, dtype=float)

@@ -9,7 +9,8 @@ import click
 from services.robot_io.twin.catalogue import CATALOGUE, resolve_dlo
 
 DLO_HELP = ("Object: train (the 10 training objects), test (the held-out object), held-out (all held-out "
-            f"objects) or one of {', '.join(CATALOGUE)}.")
+            f"objects), one of {', '.join(CATALOGUE)}, random-N (the object --dlo-seed N draws) or ood-N (the "
+            "object `dlo sweep --dlo ood` draws with seed N).")
 
 
 def dlo_options(default: str = "test", many: bool = False):

@@ -5,6 +5,7 @@
     resolve_dlo("held-out")       # every held-out object (test-0, test-1)
     resolve_dlo("train-3")        # one catalogue object by name
     resolve_dlo("any", seed=7)    # a new object drawn from the training distribution (the name is ignored)
+    resolve_dlo("random-7")       # the same object, by its name (ood-7: ood_dlo(7))
     ood_dlo(7)                    # a new object from outside the training ranges (`dlo sweep --dlo ood`)
 
 Lying on a table (2D) with no gravity in the plane, a rod's equilibrium does not depend on the scale of
@@ -15,6 +16,8 @@ that changes along the object and a stiffness gradient; hanging (3D) objects als
 """
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -123,7 +126,11 @@ def resolve_dlo(name: str = "test", seed: int | None = None) -> list[DLOParams]:
         return list(HELD_OUT)
     if name in CATALOGUE:
         return [CATALOGUE[name]]
-    raise ValueError(f"unknown object {name!r}; choose train, test, held-out or one of {', '.join(CATALOGUE)}")
+    drawn = re.fullmatch(r"(random|ood)-(\d+)", name)
+    if drawn:
+        return [(random_dlo if drawn.group(1) == "random" else ood_dlo)(int(drawn.group(2)))]
+    raise ValueError(f"unknown object {name!r}; choose train, test, held-out, random-N, ood-N or one of "
+                     f"{', '.join(CATALOGUE)}")
 
 
 def resolve_one(name: str = "test", seed: int | None = None) -> DLOParams:
