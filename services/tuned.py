@@ -7,7 +7,9 @@ They were chosen on tuning goals never used for the reported runs (results/run_t
 - 3d: no branches to flip, so updates throughout with η2 = 200, and damped least squares (λ = 0.02) so a
   near-singular Ĵ does not ask for large gripper rotations;
 - every task: refused steps block their direction for a while, and an update removes at most 10 % of the
-  approximation error at a fixed state.
+  approximation error at a fixed state;
+- 3d, for goals in sequence on any object: the object's twist and the rig's stretch limit in the law, the
+  approach for far or twisted goals, and recoveries only when they can help (SPATIAL_LIMITS).
 The pydantic models keep the paper's plain values as their own defaults; these are layered on top.
 """
 
@@ -23,10 +25,21 @@ def _planar(task: str) -> bool:
 def controller_settings(task: str) -> dict:
     """Fields of ControllerConfig (nested as dicts) for `task`."""
     planar = _planar(task)
-    return {"start": {"enabled": planar}, "crossing": {"enabled": planar}, "approach": {"enabled": planar},
-            "stuck": {"enabled": True},
-            "refusals": {"enabled": True},
-            "online_below_m": 0.1 if planar else None, "law": {"pinv_damping": 0.0 if planar else 0.02}}
+    settings = {"start": {"enabled": planar}, "crossing": {"enabled": planar}, "approach": {"enabled": planar},
+                "stuck": {"enabled": True},
+                "refusals": {"enabled": True},
+                "online_below_m": 0.1 if planar else None, "law": {"pinv_damping": 0.0 if planar else 0.02}}
+    if not planar:
+        return merged(settings, SPATIAL_LIMITS)
+    return settings
+
+
+SPATIAL_LIMITS = {"twist": {"enabled": True}, "stretch": {"enabled": True}, "approach": {"first_above_m": 0.5},
+                  "stuck": {"min_time_left_s": 6.0, "above_tolerance": 2.0}}
+"""3D goals in sequence (chosen on the tuning objects random-5005 and random-5024, 60 goals each, in
+sequence; results/tuning/README.md): eq. 13 neither winds the object past 2.5 rad of twist nor stretches it
+past the rig's separation, the approach unwinds it and opens any goal over 50 cm away, and no recovery starts
+within 10 cm of the goal or with under 6 s of the budget left."""
 
 
 def online_settings(task: str) -> dict:

@@ -32,9 +32,30 @@ def test_eval_defaults_are_the_reported_settings_of_the_task(task, planar):
     assert ours.controller.online_below_m == (0.1 if planar else None)
     assert ours.controller.law.pinv_damping == (0.0 if planar else 0.02)
     assert ours.online.enabled and ours.online.eta2 == (50.0 if planar else 200.0) and ours.online.max_step_gain == 0.1
+    spatial = not planar  # the limits in the law and the far-goal approach are the 3D settings only
+    assert ours.controller.twist.enabled is spatial and ours.controller.stretch.enabled is spatial
+    assert (ours.controller.approach.first_above_m is not None) is spatial
+    assert (ours.controller.stuck.min_time_left_s > 0) is spatial
     offline = EvalConfig.build(task, "ours-offline", controller={"law": {"alpha": 0.5}})
     assert not offline.online.enabled and not offline.controller.online
     assert offline.controller.law.alpha == 0.5 and offline.controller.law.pinv_damping == ours.controller.law.pinv_damping
+
+
+def test_a_summary_given_as_config_re_runs_as_it_ran_before_settings_added_since():
+    from services.experiment.config import config_fields
+
+    ran = json.loads(EvalConfig.build("3d", "ours").model_dump_json())
+    del ran["controller"]["twist"], ran["controller"]["stretch"]   # as a summary made before they existed
+    ran["controller"]["approach"].pop("first_above_m")
+    summary = {"command": "dlo eval --task 3d ...", "parameters": ran}
+    fields = config_fields(summary)
+    assert fields.pop("task") == "3d" and fields.pop("method") == "ours"
+    again = EvalConfig.build("3d", "ours", **fields)
+    assert not again.controller.twist.enabled and not again.controller.stretch.enabled
+    assert again.controller.approach.first_above_m is None
+    assert again.controller.law == EvalConfig.build("3d", "ours").controller.law   # the recorded ones stay
+    plain = {"controller": {"law": {"alpha": 0.5}}}                             # a plain config file: as it is
+    assert config_fields(plain) == plain and EvalConfig.build("3d", "ours", **plain).controller.twist.enabled
 
 
 def run_controller_cli(monkeypatch, *args) -> object:

@@ -156,16 +156,13 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     """
     from tqdm import tqdm
 
-    from services.experiment.config import EvalConfig
+    from services.experiment.config import EvalConfig, config_fields
     from services.experiment.report import summarize, write_outputs
     from services.experiment.runner import offline_model, run_cases, run_sequence
     from services.robot_io.goals import load_goals
     from services.robot_io.parallel import WorkerPool
 
-    base = json.loads(config_path.read_text()) if config_path else {}
-    if "parameters" in base and "command" in base:  # a run's summary.json: the very settings it ran with, and
-        # for a setting added since, its model default (the behaviour before it existed), not today's tuned value
-        base = json.loads(EvalConfig.model_validate(base["parameters"]).model_dump_json())
+    base = config_fields(json.loads(config_path.read_text())) if config_path else {}
     over: dict = {}
     for opt, path, _, _ in PARAMETERS:
         _set(over, path, params[path.replace(".", "__")])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Literal
 
@@ -62,3 +63,12 @@ class EvalConfig(BaseModel):
     @property
     def uses_model(self) -> bool:
         return self.method in ("ours", "ours-offline")
+
+
+def config_fields(data: dict) -> dict:
+    """The EvalConfig fields a `dlo eval --config` file gives: the file's own, or, for a run's summary.json,
+    the very settings it ran with, where a setting added since takes its model default (the behaviour before
+    it existed), never today's reported value."""
+    if "parameters" in data and "command" in data:
+        return json.loads(EvalConfig.model_validate(data["parameters"]).model_dump_json())
+    return data
