@@ -14,30 +14,36 @@ MAX_SPATIAL_JOINTS = 31
 """PyBullet returns empty states past about 31 spherical joints (its 128-entry limit on a body's coordinates)."""
 
 
-class PhysicsConfig(BaseModel):
-    """How the rod is simulated: a chain of capsules with explicit spring torques (twin-physics notes)."""
+class ChainPhysics(BaseModel):
+    """What both twins' physics share (this one, and services/robot_io/twin_mujoco's): how the rod is cut into
+    links, how explicit springs are kept stable, gravity and the settling at reset."""
 
-    step_s: float = Field(0.001, gt=0.0, le=0.005, description="physics step, s (2 ms is too coarse in 3D)")
     links_per_feature: int = Field(2, ge=1, le=8,
                                    description="joints per gap between features: the rod has "
                                                "links_per_feature·(m+1) joints, so with the default "
                                                "every feature is the centre of a link")
+    max_omega_dt: float = Field(0.5, gt=0.0, le=1.0,
+                                description="rotational inertia is inflated until the stiffest zig-zag mode has "
+                                            "ω·step ≤ this (keeps explicit springs stable; statics unchanged)")
+    gravity_m_s2: float = Field(9.81, ge=0.0, description="gravity in 3D, m/s² (2D: none in the table plane)")
+    settle_3d_s: float = Field(1.0, ge=0.0, le=10.0, description="3D: let the object sag this long at reset, s")
+
+
+class PhysicsConfig(ChainPhysics):
+    """How the rod is simulated in PyBullet: a chain of capsules with explicit spring torques (twin-physics notes)."""
+
+    step_s: float = Field(0.001, gt=0.0, le=0.005, description="physics step, s (2 ms is too coarse in 3D)")
     stiffness_damping_s: float = Field(0.004, ge=0.0, le=0.1,
                                        description="β: each spring k gets a damper c = β·k, s")
     linear_damping_1_s: float = Field(60.0, ge=0.0, description="PyBullet linear damping of every link, 1/s")
     angular_damping_1_s: float = Field(2.0, ge=0.0, description="PyBullet angular damping of every link, 1/s")
-    max_omega_dt: float = Field(0.5, gt=0.0, le=1.0,
-                                description="link inertia is inflated until the stiffest zig-zag mode has "
-                                            "ω·step ≤ this (keeps explicit springs stable; statics unchanged)")
     mass_scale_3d: float = Field(0.1, gt=0.0, le=1.0,
                                  description="3D simulates mass × this under gravity ÷ this: same weight, "
                                              "settles 1/√scale faster")
-    gravity_m_s2: float = Field(9.81, ge=0.0, description="gravity in 3D, m/s² (2D: none in the table plane)")
     solver_iterations: int = Field(10, ge=1, le=200,
                                    description="constraint solver iterations per step (50, the default of "
                                                "PyBullet, is 20 % slower in 3D for the same grip error)")
     grip_max_force_n: float = Field(200.0, gt=0.0, description="force limit of each gripper constraint, N")
-    settle_3d_s: float = Field(1.0, ge=0.0, le=10.0, description="3D: let the object sag this long at reset, s")
 
 
 class HealthLimits(BaseModel):

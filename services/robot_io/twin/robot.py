@@ -146,17 +146,16 @@ class TwinRobot(Robot):
     # ---- motion -----------------------------------------------------------------------------------------
     def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:
         """Apply ṙ (task DoF order) for `duration_s` after the safety layer; ValueError for NaN or wrong length."""
-        chain = self._require()
+        self._require()
         if not 0 < duration_s <= 1.0:
             raise ValueError(f"duration_s must be in (0, 1] s, got {duration_s}")
         applied, reasons = apply_safety(self.task, r_dot, self._pos, self.limits, duration_s)
-        before = (chain.snapshot(), self._pos.copy(), self._quat.copy())
+        before = (self._snapshot(), self._pos.copy(), self._quat.copy())
         self._advance(end_twists(self.task, applied), duration_s)
         self.last_problem = self.health_problem()
         if self.last_problem:
             snap, self._pos, self._quat = before
-            chain.restore(snap)
-            chain.set_grippers(self._pos, self._quat)
+            self._restore(snap)
             self._advance(np.zeros((2, 6)), duration_s)
             reasons = reasons + [f"step undone: {self.last_problem}"]
             applied = np.zeros(self.task.n)
@@ -194,6 +193,15 @@ class TwinRobot(Robot):
         else:
             for _ in range(steps):
                 chain.step()
+
+    def _snapshot(self):
+        """The object's full state, for `_restore` (the grippers' poses are the robot's own)."""
+        return self.chain.snapshot()
+
+    def _restore(self, snap) -> None:
+        """Put the object and the grippers back as `_snapshot` found them (with `self._pos`, `self._quat`)."""
+        self.chain.restore(snap)
+        self.chain.set_grippers(self._pos, self._quat)
 
     def _require(self) -> Chain:
         if self.chain is None:
