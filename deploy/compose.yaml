@@ -18,6 +18,7 @@
 #   DLO_REALTIME    1: robot_io, estimator and controller ask for SCHED_FIFO and (4+ cores) a core each; in Docker
 #                   that needs `cap_add: [SYS_NICE]` and `ulimits: {rtprio: 99}` on those services
 #   DLO_CAMERAS     1 | 2 (3d, vision: front and side views)
+#   DLO_PHYSICS     pybullet | mujoco: the twin's engine (robot_io; mujoco has no camera)
 #
 #   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): every service then loads
 #                   DLO_CREDENTIALS/<DLO_ROLE>/zenoh.json5 (TLS, its role's password) and is a client of the router
@@ -73,8 +74,8 @@ services:
   robot_io:
     <<: *dlo-image
     environment: {<<: *dlo-env, DLO_ROLE: robot_io}
-    command: ["dlo", "robot-io", "--backend", "twin", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
-              "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}", "--cameras", "${DLO_CAMERAS:-1}"]
+    command: ["dlo", "robot-io", "--backend", "twin", "--physics", "${DLO_PHYSICS:-pybullet}", "--task", "${DLO_TASK:-2d}",
+              "--clock", "${DLO_CLOCK:-wall}", "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}", "--cameras", "${DLO_CAMERAS:-1}"]
     depends_on: [router, recorder]
     restart: "no"
     x-dlo: {ready: alive, on_failure: stop}

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from services.bus.config import DEFAULT_CONNECT, BusConfig, stack_role_file
+from services.robot_io.physics import DEFAULT_PHYSICS, PHYSICS
 
 
 ray_option = click.option(
@@ -21,6 +22,23 @@ realtime_option = click.option(
     "--realtime/--no-realtime", envvar="DLO_REALTIME", default=False, show_default=True,
     help="A process of the 10 Hz loop: ask for SCHED_FIFO and, with 4+ cores, a core of its own; the log says "
          "what the system allowed (env DLO_REALTIME; `dlo up --realtime` sets it for the loop).")
+
+
+PHYSICS_HELP = ("The engine that simulates the twin's object: pybullet, or mujoco (its cable model: a second, "
+                "independent physics, services/robot_io/twin_mujoco/PHYSICS.md; it has no camera).")
+
+
+def physics_option(default: str | None = DEFAULT_PHYSICS, default_text: str | None = None):
+    """--physics pybullet|mujoco, passed as `physics` (None where `default` is None and the flag was not given)."""
+    return click.option("--physics", type=click.Choice(PHYSICS), default=default, show_default=default_text or True,
+                        help=PHYSICS_HELP)
+
+
+def check_twin_physics(physics: str, camera: bool) -> None:
+    """Only the PyBullet twin renders camera frames: BadParameter for a camera on another engine."""
+    if camera and physics != "pybullet":
+        raise click.BadParameter(f"the twin's camera renders PyBullet's scene; --physics {physics} has none "
+                                 "(use the twin's features)", param_hint="--physics")
 
 
 def check_twin_cameras(task: str, cameras: int) -> None:

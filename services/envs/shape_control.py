@@ -31,6 +31,7 @@ from services.controller.control_law import axis_limits
 from services.controller.scoring import GoalScore, task_error_norm
 from services.rig_limits import twin_rig
 from services.robot_io.goals import MOTION_S, SETTLE_S, Goal, GoalsFile, drive_to_goal, load_goals
+from services.robot_io.physics import DEFAULT_PHYSICS, make_twin, twin_class
 from services.robot_io.twin.catalogue import DLOParams, resolve_dlo
 
 MAX_LENGTH_M = next(c.le for c in DLOParams.model_fields["length_m"].metadata if hasattr(c, "le"))
@@ -66,10 +67,11 @@ class ShapeControlEnv(gym.Env):
 
     def __init__(self, task: str = "2d", dlo: str = "train", goals: str | Path | None = None,
                  m: int = DEFAULT_FEATURES, tolerance_m: float = 0.05, time_budget_s: float = 30.0,
-                 period_s: float = 0.1, goal_motion_s: tuple[float, float] = MOTION_S):
+                 period_s: float = 0.1, goal_motion_s: tuple[float, float] = MOTION_S, physics: str | None = None):
         """dlo: the objects (a `--dlo` name: train, test, train-3, …), one drawn per reset; goals: a goals
         file (`dlo goals make`) whose object and goals are used instead; goal_motion_s: the range of the
-        random motion that makes a random goal, s (shorter: goals nearer the straight start)."""
+        random motion that makes a random goal, s (shorter: goals nearer the straight start); physics: the twin's
+        engine, pybullet or mujoco (None: the goals file's, else pybullet)."""
         self.task = task
         self.goals_file: GoalsFile | None = load_goals(goals) if goals is not None else None
         if self.goals_file is not None:
@@ -78,6 +80,8 @@ class ShapeControlEnv(gym.Env):
             self.objects, self.m = [self.goals_file.object], self.goals_file.m
         else:
             self.objects, self.m = resolve_dlo(dlo), m
+        self.physics = physics or (self.goals_file.physics if self.goals_file is not None else DEFAULT_PHYSICS)
+        twin_class(self.physics)  # an unknown engine fails here, not at the first reset
         self.tolerance_m, self.time_budget_s, self.period_s = tolerance_m, time_budget_s, period_s
         self.goal_motion_s = tuple(goal_motion_s)
         bounds = velocity_bounds(task).astype(np.float32)
@@ -90,11 +94,9 @@ class ShapeControlEnv(gym.Env):
         self.score: GoalScore | None = None
 
     def _twin(self, dlo: DLOParams):
-        from services.robot_io.twin import TwinConfig, TwinRobot
-
         key = dlo.model_dump_json()
         if key not in self._twins:
-            robot = TwinRobot(TwinConfig(task=self.task, dlo=dlo, features=self.m, render_table=False))
+            robot = make_twin(self.physics, self.task, dlo=dlo, features=self.m, render_table=False)
             robot.connect()
             self._twins[key] = robot
         return self._twins[key]

@@ -68,7 +68,7 @@ class Stack:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.procs: dict[str, subprocess.Popen] = {}
-        self.robot_args = ["robot-io", "--backend", "twin", "--task", cfg.task, "--clock", "sim",
+        self.robot_args = ["robot-io", "--backend", "twin", "--physics", cfg.physics or gf.physics, "--task", cfg.task, "--clock", "sim",
                            "--feature-count", str(gf.m), *object_options(gf.object)]
         self.controller_config = log_dir / "controller.json"
         self.controller_config.write_text(cfg.controller.model_copy(update={"dlo_length_m": gf.object.length_m})

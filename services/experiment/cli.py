@@ -12,7 +12,7 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
-from services.options import check_twin_cameras, ray_option
+from services.options import check_twin_cameras, check_twin_physics, physics_option, ray_option
 from services.tuned import merged
 
 
@@ -109,6 +109,7 @@ def parameter_options(func):
 @click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
               help="What the controller sees: the twin's ground truth, or the twin's camera through dlo vision's "
                    "pipeline (in process; through occlusion its features are partly predicted). Scored on the truth.")
+@physics_option(None, "the goals file's")
 @click.option("--cameras", type=click.IntRange(1, 2), default=None,
               help="--features vision, 3d: 2 adds a second RGB-D view from above, fused with the front one [1].")
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
@@ -133,7 +134,7 @@ def parameter_options(func):
                    "resumed_cases; its wall time is this run's.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_address, sequence, via_bus, features_source,
-                 cameras,
+                 physics, cameras,
                  model_path, start_phase,
                  crossing, approach, recovery, config_path, resume, quiet, **params):
     """Control each goal of a goals file from the straight start (--sequence: from where the last goal left
@@ -150,6 +151,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
       dlo eval --task 2d --method wls --goals results/goals-2d.json --out /tmp/wls --cases 10 --wls-window 30
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/bus --cases 1 --via-bus
       dlo eval --task 2d --method ours --goals results/goals-2d.json --out /tmp/seq --sequence
+      dlo eval --task 3d --method ours-offline --goals goals-3d-mujoco.json --out /tmp/mj   (goals made with --physics mujoco)
       dlo eval --task 3d --method fkm-mpc --goals results/goals-3d.json --out /tmp/mpc --cases 5 --mpc-samples 64
       dlo eval --task 3d --method ours --goals results/goals-3d.json --out /tmp/vis --cases 4 --features vision
       dlo report results/control-*      # one table of every run
@@ -175,6 +177,8 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     fields.pop("task", None), fields.pop("method", None)
     if features_source == "vision":
         fields["features"] = "vision"
+    if physics is not None:
+        fields["physics"] = physics
     if cameras is not None:
         if features_source != "vision":
             raise click.BadParameter("--cameras is for --features vision", param_hint="--cameras")
@@ -189,6 +193,7 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     gf = load_goals(goals_path)
     if gf.task != task:
         raise click.BadParameter(f"{goals_path} holds {gf.task} goals, not {task}", param_hint="--goals")
+    check_twin_physics(cfg.physics or gf.physics, cfg.features == "vision")
     indices = parse_cases(cases_text, len(gf.goals))
     if resume and sequence:
         raise click.BadParameter("--sequence carries each case into the next: it cannot resume", param_hint="--resume")

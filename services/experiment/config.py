@@ -11,6 +11,7 @@ from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.controller.mppi import MPPIConfig
 from services.estimator.adaptive import OnlineConfig
+from services.robot_io.physics import PhysicsName
 from services.robot_io.pose_servo import PoseServo
 from services.experiment.realism import Realism
 from services.experiment.vision_loop import VisionLoopConfig
@@ -37,6 +38,8 @@ class EvalConfig(BaseModel):
     wls: WLSConfig = Field(default_factory=WLSConfig)
     replay: PoseServo = Field(default_factory=PoseServo, description="replay: the end pose servo toward the goal's recorded end poses")
     mpc: MPPIConfig = Field(default_factory=MPPIConfig, description="fkm-mpc: the sampling MPC on the forward model")
+    physics: PhysicsName | None = Field(None, description="the twin's engine (services/robot_io/physics.py); "
+                                                         "None: the goals file's")
     features: Literal["twin", "vision"] = Field("twin", description="what the controller sees: the twin's ground "
                                                                  "truth, or its camera through dlo vision's pipeline")
     vision: VisionLoopConfig = Field(default_factory=VisionLoopConfig, description="features=vision: camera and pipeline")

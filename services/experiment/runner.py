@@ -124,7 +124,10 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         raise ValueError(f"the goals file is for task {gf.task}, not {cfg.task}")
     goal_id = goal_id or f"case-{index}"
     period = cfg.controller.period_s
-    robot = cached_twin(cfg.task, gf.object, gf.m)
+    physics = cfg.physics or gf.physics
+    if cfg.features == "vision" and physics != "pybullet":
+        raise ValueError(f"features=vision renders the PyBullet twin; the {physics} twin has no camera")
+    robot = cached_twin(cfg.task, gf.object, gf.m, physics)
     if from_start:
         robot.reset()
     lo, hi = cfg.controller.workspace()

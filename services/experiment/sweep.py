@@ -19,6 +19,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName
+from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import HELD_OUT, DLOParams, ood_dlo, random_dlo
 
 ObjectSource = Literal["random", "held-out", "ood"]
@@ -34,6 +35,8 @@ class SweepConfig(BaseModel):
                                                         "trained on); held-out: the catalogue's; ood: outside "
                                                         "the training ranges of length, stiffness and curvature")
     workers: int = Field(2, ge=1, le=64)
+    physics: PhysicsName = Field(DEFAULT_PHYSICS, description="the twin's engine: the goals are made on it (their "
+                                                              "files say so) and every method runs on it")
     time_budget_s: float = Field(30.0, gt=0, description="control time per goal, s of sim time (the paper: 30 s)")
 
 
@@ -104,7 +107,8 @@ def plot_sweep(summary: dict, path: Path) -> None:
                     fmt="o", color="black", capsize=4)
     ax.set_xticks(range(len(methods)), methods)
     ax.set_ylabel("success per object (%)")
-    ax.set_title(f"{summary['task']}: {summary['objects']} {summary['source']} objects x {summary['goals_per_object']} goals")
+    ax.set_title(f"{summary['task']} ({summary.get('physics', 'pybullet')}): {summary['objects']} {summary['source']} objects "
+                 f"x {summary['goals_per_object']} goals")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -131,9 +135,12 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
             goals_path = out / "objects" / f"obj-{k}" / "goals.json"
             if not goals_path.exists():
                 goals_path.parent.mkdir(parents=True, exist_ok=True)
-                gf = make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool)
+                gf = make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool, physics=cfg.physics)
                 gf.save(goals_path)
             gf = load_goals(goals_path)
+            if gf.physics != cfg.physics:
+                raise ValueError(f"{goals_path} was made on the {gf.physics} twin, this sweep runs {cfg.physics}: "
+                                 "another --out")
             for method in cfg.methods:
                 run_dir = out / "runs" / method / f"obj-{k}"
                 done = run_dir / "summary.json"
@@ -154,7 +161,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                     write_outputs(run_dir, cases, summary)
                 per_method[method].append(summary)
                 on_run(method, dlo.name, summary)
-    summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
+    summary = {"task": cfg.task, "physics": cfg.physics, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
                "seed": cfg.seed, "command": command, "config": cfg.model_dump(),
                "methods": {m: method_figures(runs) for m, runs in per_method.items()}}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

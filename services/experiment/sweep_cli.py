@@ -11,7 +11,7 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
-from services.options import ray_option
+from services.options import physics_option, ray_option
 
 
 @click.command("sweep")
@@ -29,11 +29,13 @@ from services.options import ray_option
 @click.option("--budget-s", "time_budget_s", type=click.FloatRange(min=0, min_open=True), default=30.0, show_default=True,
               help="Control time per goal, s of sim time (the paper: 30 s).")
 @ray_option
+@physics_option()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Directory for the goals, the runs, summary.json, table.md and success.png; an interrupted "
                    "sweep given the same directory runs only what is missing.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def sweep(task, objects, goals_per_object, methods, seed, source, workers, time_budget_s, ray_address, out_dir, quiet):
+def sweep(task, objects, goals_per_object, methods, seed, source, workers, time_budget_s, ray_address, physics, out_dir,
+          quiet):
     """Draw objects, make goals for each, run every method on them, and report each method's success
     rate with its 95 % interval across objects (bootstrap over objects), average task error and time.
 
@@ -42,6 +44,7 @@ def sweep(task, objects, goals_per_object, methods, seed, source, workers, time_
       dlo sweep --task 2d --objects 10 --goals-per-object 100 --methods ours,ours-offline --seed 1 --out results/sweep-2d
       dlo sweep --task 2d --objects 5 --goals-per-object 20 --dlo ood --methods ours,ours-offline --out /tmp/ood
       dlo sweep --task 3d --objects 2 --goals-per-object 10 --ray local --out /tmp/sweep-3d
+      dlo sweep --task 3d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --seed 1 --out results/transfer-3d
     """
     from tqdm import tqdm
 
@@ -53,7 +56,7 @@ def sweep(task, objects, goals_per_object, methods, seed, source, workers, time_
         raise click.BadParameter(f"unknown method(s) {', '.join(unknown) or '(none given)'}; choose from "
                                  f"{', '.join(METHODS)}", param_hint="--methods")
     cfg = SweepConfig(task=task, objects=objects, goals_per_object=goals_per_object, methods=names, seed=seed,
-                      source=source, workers=workers, time_budget_s=time_budget_s)
+                      source=source, workers=workers, time_budget_s=time_budget_s, physics=physics)
     started = time.perf_counter()
     counted: dict[tuple[str, str], int] = {}  # cases of each run already on the bar
     with tqdm(total=len(sweep_objects(source, objects, seed)) * len(names) * goals_per_object, unit="case",

@@ -20,7 +20,7 @@ from services.launcher.compose import DEFAULT_COMPOSE
 from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, security_variables,
                                     start_detached, stop_stack)
 from services.launcher.supervisor import ROOT, Supervisor
-from services.options import bus_options, check_twin_cameras
+from services.options import bus_options, check_twin_cameras, check_twin_physics, physics_option
 
 compose_option = click.option("--compose", "compose_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
                               default=DEFAULT_COMPOSE, show_default=False, help="Stack description (default deploy/compose.yaml).")
@@ -65,11 +65,12 @@ def print_state(state: dict) -> None:
                    "allowed (`grep realtime RUN_DIR/logs/*.log`).")
 @features_option
 @cameras_option
+@physics_option()
 @compose_option
 @run_dir_option
 @bus_options
 def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, features_source, cameras,
-       compose_path, run_dir, bus_config: BusConfig):
+       physics, compose_path, run_dir, bus_config: BusConfig):
     """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with
     --features vision).
 
@@ -84,6 +85,7 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
       dlo up --task 2d --features vision               the controller follows the camera, not ground truth
       dlo up --task 3d --features vision --cameras 2   two cameras, fused
       dlo up --task 2d --realtime                      the loop at real-time priority (see its logs)
+      dlo up --task 3d --physics mujoco                the twin's object in MuJoCo
       dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
       dlo up --secure --connect tls/10.0.0.5:7447      TLS, passwords and access control per role
       dlo down                                         (with the same --connect)
@@ -93,12 +95,13 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
     try:
         security = security_variables(endpoint, run_dir, secure, insecure)
         check_twin_cameras(task, cameras)
+        check_twin_physics(physics, features_source == "vision")
         features = features_variables(features_source, cameras)
     except StackError as e:
         click.echo(str(e), err=True)
         sys.exit(2)
     plan = make_plan(compose_path, endpoint, bus_config.rig, run_dir, record_dir,
-                     task=task, clock=clock, dlo=dlo_name, realtime="1" if realtime else "", **features,
+                     task=task, clock=clock, dlo=dlo_name, physics=physics, realtime="1" if realtime else "", **features,
                      **security)
     if foreground:
         stop = threading.Event()

@@ -1,10 +1,12 @@
-"""The backends `dlo robot-io --backend NAME` can drive: name -> "module:Class" (imported only when chosen)."""
+"""The backends `dlo robot-io --backend NAME` can drive: name -> "module:Class" (imported only when chosen);
+the twin's engine is `physics` (services/robot_io/physics.py)."""
 
 from __future__ import annotations
 
 import importlib
 
 from schemas.tasks import task_spec
+from services.robot_io.physics import DEFAULT_PHYSICS, twin_class
 from services.robot_io.robot import Robot
 
 BACKENDS: dict[str, str] = {
@@ -13,7 +15,11 @@ BACKENDS: dict[str, str] = {
 }
 
 
-def load_backend(name: str) -> type[Robot]:
+def load_backend(name: str, physics: str = DEFAULT_PHYSICS) -> type[Robot]:
+    if name == "twin":
+        return twin_class(physics)
+    if physics != DEFAULT_PHYSICS:
+        raise ValueError(f"--physics {physics} is for the twin; backend {name} drives a real robot")
     try:
         module, attr = BACKENDS[name].split(":")
     except KeyError:
@@ -21,7 +27,8 @@ def load_backend(name: str) -> type[Robot]:
     return getattr(importlib.import_module(module), attr)
 
 
-def make_robot(name: str, task: str, **config) -> Robot:
-    """A backend built from its config class with `task` and the given fields (unknown fields are an error)."""
-    cls = load_backend(name)
+def make_robot(name: str, task: str, physics: str = DEFAULT_PHYSICS, **config) -> Robot:
+    """A backend built from its config class with `task` and the given fields (unknown fields are an error);
+    `physics` picks the twin's engine."""
+    cls = load_backend(name, physics)
     return cls(cls.config_class(task=task, **config), task_spec(task))

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options, check_twin_cameras, ray_option, realtime_option
+from services.options import bus_options, check_twin_cameras, check_twin_physics, physics_option, ray_option, realtime_option
 from services.robot_io.goals import MOTION_S
 from services.robot_io.options import dlo_options
 
@@ -32,6 +32,7 @@ TASK = click.Choice(list(TASKS))
 @click.option("--cameras", type=click.IntRange(1, 2), default=1, show_default=True,
               help="with --camera, 3d: 2 adds the side view (above the front camera), each frame naming its camera.")
 @dlo_options(default="test")
+@physics_option()
 @click.option("--host", "hosts", multiple=True, help="ur5: IP of each arm, in end order (repeat for two arms).")
 @click.option("--table-frame", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="ur5: table.json from `dlo robot table-frame`.")
@@ -39,7 +40,7 @@ TASK = click.Choice(list(TASKS))
 @click.option("--ur5-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="ur5: JSON of UR5Config fields (limits, accelerations, watchdog, ...).")
 @realtime_option
-def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dlo, hosts, table_frame, dry_run,
+def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dlo, physics, hosts, table_frame, dry_run,
              ur5_config, realtime):
     """Drive a robot from velocity commands on the bus and publish its state (and, on the twin, the
     ground-truth features).
@@ -49,6 +50,7 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
       dlo robot-io --task 2d                         twin, 10 Hz of wall time
       dlo robot-io --task 3d --clock sim             twin in lockstep: one step per command
       dlo robot-io --task 2d --dlo train-3           another object; --dlo-seed 7 draws a new one
+      dlo robot-io --task 3d --physics mujoco        the object in MuJoCo instead of PyBullet
       dlo robot-io --task 2d --camera                also camera frames at 10 Hz, for `dlo vision`
       dlo robot-io --task 3d --camera --cameras 2    front and side views, for `dlo vision --cameras 2`
       dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json   the real arm
@@ -63,6 +65,9 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
     setup_logging()
     rt = Realtime() if realtime else None
     if backend == "ur5":
+        if physics != "pybullet":
+            raise click.BadParameter("--physics is for --backend twin (a dry run's twin is PyBullet's)",
+                                     param_hint="--physics")
         from services.robot_io.ur5.cli import ur5_robot
         from services.robot_io.ur5.driver import UR5SetupError
 
@@ -73,9 +78,10 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
             raise click.ClickException(str(e)) from None
         return
     check_twin_cameras(task, cameras)
+    check_twin_physics(physics, camera)
     if cameras > 1 and not camera:
         raise click.BadParameter("--cameras 2 is for --camera", param_hint="--cameras")
-    robot = make_robot(backend, task, dlo=dlo, features=m)
+    robot = make_robot(backend, task, physics=physics, dlo=dlo, features=m)
     serve(robot, ServiceConfig(clock=clock, camera=camera, camera_hz=camera_hz, cameras=cameras), bus_config,
           realtime=rt)
 
@@ -91,16 +97,18 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
               help="Control steps (0.1 s) from each straight start.")
 @click.option("--feature-count", "m", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
               help="m, the features (markers) along the object")
+@physics_option()
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Output .npz (written under a .part name and renamed when complete).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def collect(task, dlos, samples_per_dlo, seed, workers, ray_address, episode_steps, m, out, quiet):
+def collect(task, dlos, samples_per_dlo, seed, workers, ray_address, episode_steps, m, physics, out, quiet):
     """Random end motions on the twin, recorded at 10 Hz, into a dataset for `dlo train`.
 
     \b
     Examples:
       dlo collect --task 2d --dlo train --samples-per-dlo 3000 --seed 0 --workers 2 --out data/train-2d.npz
       dlo collect --task 3d --dlo test --samples-per-dlo 10000 --seed 1 --out data/test-3d.npz
+      dlo collect --task 2d --dlo train --physics mujoco --out data/train-2d-mujoco.npz
     Arrays: x, x_dot (N, m, l), r_dot (N, n), ends_pos (N, 2, 3), ends_quat (N, 2, 4), dlo_id (N,),
     episode, step, grip_error_m, max_bend_rad; dt_s; meta (JSON). See services/robot_io/dataset.py.
     """
@@ -109,7 +117,7 @@ def collect(task, dlos, samples_per_dlo, seed, workers, ray_address, episode_ste
     from services.robot_io.dataset import check_dataset
 
     cfg = CollectConfig(task=task, samples_per_dlo=samples_per_dlo, seed=seed, workers=workers,
-                        episode_steps=episode_steps, features=m)
+                        episode_steps=episode_steps, features=m, physics=physics)
     started = time.perf_counter()
     ds = run(cfg, dlos, out, progress=not quiet, command=shlex.join(["dlo", "collect", *sys.argv[2:]]), ray=ray_address)
     problems = check_dataset(ds)
@@ -135,14 +143,16 @@ def goals():
               help="Range of the random motion before each goal, s.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True,
               help="Spawned processes (the goals do not depend on it).")
+@physics_option()
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
-def goals_make(task, dlo, count, seed, m, motion_s, workers, out):
+def goals_make(task, dlo, count, seed, m, motion_s, workers, physics, out):
     """Feasible goals from the object's own random motion, each from the straight start.
 
     \b
     Examples:
       dlo goals make --task 2d --dlo test --count 100 --seed 1 --out goals-2d.json
       dlo goals make --task 3d --dlo-seed 5 --count 20 --out goals-3d-random.json
+      dlo goals make --task 3d --dlo test --physics mujoco --count 20 --out goals-3d-mujoco.json
     """
     from tqdm import tqdm
 
@@ -151,12 +161,12 @@ def goals_make(task, dlo, count, seed, m, motion_s, workers, out):
 
     with tqdm(total=count, unit="goal", desc=f"goals {task}") as bar, WorkerPool(min(workers, count)) as pool:
         gf = make_goals(task, dlo, count, seed=seed, m=m, motion_s=motion_s, pool=pool,
-                        on_goal=lambda g: bar.update(1))
+                        on_goal=lambda g: bar.update(1), physics=physics)
     gf.save(out)
     start = gf.start.positions
     errors = [sum((a - b) ** 2 for g_row, s_row in zip(g.positions, start) for a, b in zip(g_row, s_row)) ** 0.5
               for g in gf.goals]
-    click.echo(f"{out}: {count} goals of {dlo.name} ({dlo.length_m} m); error from the start "
+    click.echo(f"{out}: {count} goals of {dlo.name} ({dlo.length_m} m, {physics}); error from the start "
                f"{min(errors) * 100:.0f}-{max(errors) * 100:.0f} cm (median {sorted(errors)[len(errors) // 2] * 100:.0f})")
 
 
@@ -167,7 +177,7 @@ def goals_show(path):
     from services.robot_io.goals import load_goals
 
     gf = load_goals(path)
-    click.echo(f"task {gf.task}, m = {gf.m}, object {gf.object.name} ({gf.object.length_m} m), seed {gf.seed}, "
+    click.echo(f"task {gf.task} ({gf.physics}), m = {gf.m}, object {gf.object.name} ({gf.object.length_m} m), seed {gf.seed}, "
                f"{len(gf.goals)} goals")
     for g in gf.goals[:10]:
         click.echo(f"  {g.index}: after {g.motion_s:.1f} s, ends at {[[round(v, 3) for v in p] for p in g.ends_pos]}")

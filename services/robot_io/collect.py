@@ -18,6 +18,7 @@ from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
 from services.robot_io.dataset import Dataset, save_dataset
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
+from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import DLOParams
 
 MAX_REFUSED_IN_A_ROW = 10
@@ -33,6 +34,7 @@ class CollectConfig(BaseModel):
     episode_steps: int = Field(300, ge=1, description="control steps from each straight start (30 s)")
     dt_s: float = Field(0.1, gt=0, le=1.0, description="control step, s")
     features: int = Field(DEFAULT_FEATURES, ge=1, le=64)
+    physics: PhysicsName = Field(DEFAULT_PHYSICS, description="the twin's engine (services/robot_io/physics.py)")
     motion: MotionConfig = Field(default_factory=MotionConfig)
 
 
@@ -47,7 +49,7 @@ def work_units(n_objects: int, samples_per_dlo: int, episode_steps: int) -> list
 
 def run_episode(cfg: CollectConfig, dlo: DLOParams, obj: int, episode: int, count: int) -> dict[str, np.ndarray]:
     """`count` samples of random motion from the straight start (deterministic in seed, obj, episode)."""
-    robot = cached_twin(cfg.task, dlo, cfg.features)
+    robot = cached_twin(cfg.task, dlo, cfg.features, cfg.physics)
     spec, l, dt = task_spec(cfg.task), task_spec(cfg.task).l, cfg.dt_s
     robot.reset()
     motion = RandomMotion(spec, dlo.length_m, np.random.default_rng([cfg.seed, obj, episode]), cfg.motion)
@@ -100,7 +102,7 @@ def collect(cfg: CollectConfig, objects: list[DLOParams], out: str | Path | None
         parts = ordered(pool.imap(_run_unit, jobs), len(jobs), lambda r: bar.update(len(r["x"])))
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     meta = {
-        "task": cfg.task, "m": cfg.features, "seed": cfg.seed, "samples_per_dlo": cfg.samples_per_dlo,
+        "task": cfg.task, "physics": cfg.physics, "m": cfg.features, "seed": cfg.seed, "samples_per_dlo": cfg.samples_per_dlo,
         "dt_s": cfg.dt_s, "episode_steps": cfg.episode_steps, "objects": [o.model_dump() for o in objects],
         "motion": cfg.motion.model_dump(), "dof_names": task_spec(cfg.task).dof_names,
         "collect_seconds": round(time.perf_counter() - started, 1), "workers": cfg.workers, "command": command,

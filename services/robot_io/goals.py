@@ -22,6 +22,7 @@ from schemas.messages import GoalShape
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
+from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import DLOParams
 
 Row = Annotated[list[float], Field(min_length=2, max_length=4)]
@@ -48,6 +49,8 @@ class Goal(BaseModel):
 
 class GoalsFile(BaseModel):
     task: TaskName
+    physics: PhysicsName = Field(DEFAULT_PHYSICS, description="the twin's engine that made the goals (and that "
+                                                              "`dlo eval` runs them on unless told otherwise)")
     m: int
     object: DLOParams
     seed: int
@@ -78,9 +81,10 @@ def load_goals(path: str | Path) -> GoalsFile:
 
 
 def run_goal(task: str, dlo: DLOParams, m: int, seed: int, index: int, motion_s: tuple[float, float],
-             settle_s: float, dt_s: float = 0.1, motion: MotionConfig | None = None) -> Goal:
+             settle_s: float, dt_s: float = 0.1, motion: MotionConfig | None = None,
+             physics: str = DEFAULT_PHYSICS) -> Goal:
     """Goal `index`: reset, random motion for a drawn duration, settle, read the shape (deterministic)."""
-    return drive_to_goal(cached_twin(task, dlo, m), task, dlo, seed, index, motion_s, settle_s, dt_s, motion)
+    return drive_to_goal(cached_twin(task, dlo, m, physics), task, dlo, seed, index, motion_s, settle_s, dt_s, motion)
 
 
 def drive_to_goal(robot, task: str, dlo: DLOParams, seed: int, index: int, motion_s: tuple[float, float],
@@ -101,20 +105,21 @@ def drive_to_goal(robot, task: str, dlo: DLOParams, seed: int, index: int, motio
 
 
 def _goal_job(job: tuple) -> tuple[int, Goal]:
-    task, dlo_json, m, seed, index, motion_s, settle_s = job
-    return index, run_goal(task, DLOParams.model_validate_json(dlo_json), m, seed, index, motion_s, settle_s)
+    task, dlo_json, m, seed, index, motion_s, settle_s, physics = job
+    return index, run_goal(task, DLOParams.model_validate_json(dlo_json), m, seed, index, motion_s, settle_s,
+                           physics=physics)
 
 
 def make_goals(task: str, dlo: DLOParams, count: int, seed: int = 0, m: int = DEFAULT_FEATURES,
                motion_s: tuple[float, float] = MOTION_S, settle_s: float = SETTLE_S, pool: WorkerPool | None = None,
-               on_goal=lambda goal: None) -> GoalsFile:
-    """`count` goals of `dlo` in `task`, made on `pool` (None: here, one after another); the same seed gives
-    the same goals wherever they are made."""
-    robot = cached_twin(task, dlo, m)
+               on_goal=lambda goal: None, physics: str = DEFAULT_PHYSICS) -> GoalsFile:
+    """`count` goals of `dlo` in `task` on the twin of `physics`, made on `pool` (None: here, one after
+    another); the same seed gives the same goals wherever they are made."""
+    robot = cached_twin(task, dlo, m, physics)
     start = robot.reset()
-    jobs = [(task, dlo.model_dump_json(), m, seed, i, tuple(motion_s), settle_s) for i in range(count)]
+    jobs = [(task, dlo.model_dump_json(), m, seed, i, tuple(motion_s), settle_s, physics) for i in range(count)]
     goals = ordered((pool or WorkerPool()).imap(_goal_job, jobs), count, on_goal)
-    return GoalsFile(task=task, m=m, object=dlo, seed=seed, motion_s=tuple(motion_s), settle_s=settle_s,
+    return GoalsFile(task=task, physics=physics, m=m, object=dlo, seed=seed, motion_s=tuple(motion_s), settle_s=settle_s,
                      start=StartState(ends_pos=start.ends_pos.tolist(), ends_quat=start.ends_quat.tolist(),
                                       positions=start.features.tolist()),
                      goals=goals)

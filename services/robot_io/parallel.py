@@ -5,21 +5,20 @@ from __future__ import annotations
 import multiprocessing as mp
 from typing import Callable, Iterable, Iterator
 
+from services.robot_io.physics import DEFAULT_PHYSICS, make_twin
 from services.robot_io.twin.catalogue import DLOParams
 
 _TWINS: dict = {}  # per process: the twin of the object it worked on last
 
 
-def cached_twin(task: str, dlo: DLOParams, features: int):
-    """A connected TwinRobot for (task, object, m), reused across the episodes one worker runs."""
-    from services.robot_io.twin import TwinConfig, TwinRobot
-
-    key = (task, dlo.model_dump_json(), features)
+def cached_twin(task: str, dlo: DLOParams, features: int, physics: str = DEFAULT_PHYSICS):
+    """A connected twin of `physics` for (task, object, m), reused across the episodes one worker runs."""
+    key = (task, dlo.model_dump_json(), features, physics)
     if key not in _TWINS:
         for old in _TWINS.values():
             old.disconnect()
         _TWINS.clear()
-        robot = TwinRobot(TwinConfig(task=task, dlo=dlo, features=features, render_table=False))
+        robot = make_twin(physics, task, dlo=dlo, features=features, render_table=False)
         robot.connect()
         _TWINS[key] = robot
     return _TWINS[key]

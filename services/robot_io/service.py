@@ -112,8 +112,9 @@ class RobotIO:
         self.bus.watch_alive(cfg.commander, self._on_commander_alive)
         self.camera = None
         if cfg.camera:
-            if robot.name != "twin":
-                raise ValueError(f"--camera renders the twin; backend {robot.name} has no simulated scene")
+            if robot.name != "twin" or getattr(robot, "physics_name", "") != "pybullet":
+                raise ValueError(f"--camera renders the PyBullet twin; backend {robot.name} "
+                                 f"({getattr(robot, 'physics_name', 'a real robot')}) has no scene it draws")
             from services.vision.publisher import CameraPublisher
 
             self.camera = CameraPublisher(robot, self.bus, cfg.camera_hz, cameras=cfg.cameras)

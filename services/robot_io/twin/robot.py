@@ -40,6 +40,7 @@ class Observation:
 class TwinRobot(Robot):
     config_class = TwinConfig
     name = "twin"
+    physics_name = "pybullet"
 
     def __init__(self, config: TwinConfig | None = None, task: TaskSpec | None = None):
         config = config or TwinConfig()
