@@ -35,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "eval": "services.experiment.cli:eval_command",
     "report": "services.experiment.cli:report_command",
     "sweep": "services.experiment.sweep_cli:sweep",
+    "physics-gap": "services.experiment.physics_gap_cli:physics_gap",
     "vision": "services.vision.cli:vision",
     "calibrate": "services.vision.cli:calibrate",
 }
