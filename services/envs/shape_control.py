@@ -3,6 +3,7 @@
     import gymnasium                                     # its plugin entry point registers the ids
     env = gymnasium.make("dlo/ShapeControl2D-v0")        # random training objects, random goals
     env = gymnasium.make("dlo/ShapeControl3D-v0", goals="results/goals-3d.json")   # a goals file's goals
+    env = gymnasium.make("dlo/ShapeControl3D-v0", physics="mujoco")   # the objects in MuJoCo, not PyBullet
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 

@@ -46,7 +46,6 @@ def divergence(data: mujoco.MjData, counts_before: list[int]) -> str:
 
 class MujocoTwinRobot(TwinRobot):
     config_class = MujocoTwinConfig
-    name = "twin"
     physics_name = "mujoco"
 
     def __init__(self, config: MujocoTwinConfig | None = None, task: TaskSpec | None = None):
