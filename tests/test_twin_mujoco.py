@@ -134,13 +134,16 @@ def test_hanging_statics_match_the_elastica():
     assert stable and errors.max() < 0.01 * dlo.length_m, errors
 
 
-def test_a_diverged_simulation_latches_a_fault_that_reset_clears():
+def test_a_diverged_simulation_latches_a_fault_that_reset_clears(caplog, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     robot = twin("2d")
     heard = []
     robot.on_fault(heard.append)
     robot.data.qvel[:] = 1e11  # past MuJoCo's limit: it warns and resets the run itself
     applied = robot.send_action(np.array([0.01, 0, 0, 0, 0, 0]))
     assert "diverged" in robot.fault and heard == [robot.fault]
+    assert any("MuJoCo: " in r.getMessage() and "QVEL" in r.getMessage() for r in caplog.records)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # the warning went to the log, not to a file here
     assert not applied.r_dot.any() and any("undone" in r for r in applied.reasons)
     refused = robot.send_action(np.array([0.01, 0, 0, 0, 0, 0]))
     assert not refused.r_dot.any() and "fault latched" in refused.reasons[0]

@@ -14,6 +14,7 @@ step began and latches a fault, which `reset()` clears. There is no camera (the 
 
 from __future__ import annotations
 
+import logging
 from typing import Callable
 
 import mujoco
@@ -25,6 +26,10 @@ from services.robot_io.robot import AppliedAction
 from services.robot_io.twin.robot import Observation, TwinRobot
 from services.robot_io.twin_mujoco.config import MujocoTwinConfig
 from services.robot_io.twin_mujoco.model import cable_layout, cable_xml
+
+log = logging.getLogger("dlo.twin_mujoco")
+# MuJoCo's warnings into the log (its default handler appends them to MUJOCO_LOG.TXT in the working directory)
+mujoco.set_mju_user_warning(lambda message: log.warning("MuJoCo: %s", message))
 
 _DIVERGENCE = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
