@@ -20,6 +20,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName
+from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import HELD_OUT, DLOParams, ood_dlo, random_dlo
 
 ObjectSource = Literal["random", "held-out", "ood"]
@@ -35,6 +36,8 @@ class SweepConfig(BaseModel):
                                                         "trained on); held-out: the catalogue's; ood: outside "
                                                         "the training ranges of length, stiffness and curvature")
     workers: int = Field(2, ge=1, le=64)
+    physics: PhysicsName = Field(DEFAULT_PHYSICS, description="the twin's engine: the goals are made on it (their "
+                                                              "files say so) and every method runs on it")
     time_budget_s: float = Field(30.0, gt=0, description="control time per goal, s of sim time (the paper: 30 s)")
     sequence: bool = Field(False, description="run each object's goals one after another, each from where the last "
                                               "one left the object (the first from the straight start), as an "
@@ -108,7 +111,8 @@ def plot_sweep(summary: dict, path: Path) -> None:
                     fmt="o", color="black", capsize=4)
     ax.set_xticks(range(len(methods)), methods)
     ax.set_ylabel("success per object (%)")
-    ax.set_title(f"{summary['task']}: {summary['objects']} {summary['source']} objects x {summary['goals_per_object']} goals")
+    ax.set_title(f"{summary['task']} ({summary.get('physics', 'pybullet')}): {summary['objects']} {summary['source']} objects "
+                 f"x {summary['goals_per_object']} goals")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -134,7 +138,11 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
             goals_path = out / "objects" / f"obj-{k}" / "goals.json"
             if not goals_path.exists():
                 goals_path.parent.mkdir(parents=True, exist_ok=True)
-                make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool).save(goals_path)
+                make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool,
+                           physics=cfg.physics).save(goals_path)
+            if load_goals(goals_path).physics != cfg.physics:
+                raise ValueError(f"{goals_path} was made on the {load_goals(goals_path).physics} twin, this sweep "
+                                 f"runs {cfg.physics}: another --out")
             goals_paths.append(goals_path)
         todo = []
         for k, dlo in enumerate(objects):
@@ -161,7 +169,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                 runs[method, k] = _write_run(cfg, out, method, k, objects[k], goals_paths[k], cases, command)
                 on_run(method, objects[k].name, runs[method, k])
     summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
-               "seed": cfg.seed, "sequence": cfg.sequence, "command": command, "config": cfg.model_dump(),
+               "seed": cfg.seed, "physics": cfg.physics, "sequence": cfg.sequence, "command": command, "config": cfg.model_dump(),
                "methods": {m: method_figures([runs[m, k] for k in range(len(objects))]) for m in cfg.methods}}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "table.md").write_text(sweep_table(summary))
