@@ -1,17 +1,26 @@
-# `make setup` is idempotent: it reinstalls only when pyproject.toml changed.
+# `make setup` is idempotent: it reinstalls only when pyproject.toml or requirements.lock changed, and then
+# installs exactly the lock's versions (pip constraints), so results re-run with the packages they were made with.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
 
-.PHONY: setup test demo bench models clean
+.PHONY: setup lock test demo bench models clean
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev,ray]'
+	$(PY) -m pip install -q --disable-pip-version-check -c $(LOCK) -e '.[dev,ray]'
 	touch $(STAMP)
+
+# Re-resolve the lock from pyproject.toml's ranges in a scratch venv (then `make setup` installs it).
+lock:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q --disable-pip-version-check -e '.[dev,ray]'
+	{ sed -n '1,/^[^#]/{/^#/p}' $(LOCK); .venv-lock/bin/python -m pip freeze --exclude-editable | sed 's/^torch==\(.*\)+cpu$$/torch==\1/'; } > $(LOCK).new
+	mv $(LOCK).new $(LOCK) && rm -rf .venv-lock
 
 test: setup
 	$(PY) -m pytest -q
@@ -26,4 +35,4 @@ models: setup
 	$(VENV)/bin/dlo models build
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .venv-lock .pytest_cache

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from services.experiment.config import METHOD_LABELS, METHODS
+from services.experiment.provenance import made_with
 
 PAPER_TABLE_II = {  # the paper's simulation results: (samples, successes of 100, avg error cm, avg time s)
     "2d": {"FKM+MPC": ("180k", 82, 1.662, 10.488), "WLS": ("-", 85, 0.992, 14.351), "SAC": ("1000k", 42, 3.185, 6.486),
@@ -148,7 +149,9 @@ def plot_errors(cases: list[dict], path: Path, title: str, tolerance_m: float = 
 
 
 def write_outputs(out_dir: Path, cases: list[dict], summary: dict) -> None:
-    """cases.jsonl, summary.json, table.md, errors.png in `out_dir`."""
+    """cases.jsonl, summary.json (with what it was made with: commit, packages, processor), table.md,
+    errors.png in `out_dir`."""
+    summary = {**summary, "made_with": made_with()}
     out_dir.mkdir(parents=True, exist_ok=True)
     with open(out_dir / "cases.jsonl", "w") as f:
         for c in cases:

@@ -118,6 +118,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
     `on_case(method, object, case)` as each case of a run ends, `on_run(method, object, summary)` as a run
     ends or is found done."""
     from services.experiment.config import EvalConfig
+    from services.experiment.provenance import made_with
     from services.experiment.report import summarize, write_outputs
     from services.experiment.runner import offline_model, run_cases
     from services.robot_io.goals import load_goals, make_goals
@@ -156,7 +157,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                 on_run(method, dlo.name, summary)
     summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
                "seed": cfg.seed, "command": command, "config": cfg.model_dump(),
-               "methods": {m: method_figures(runs) for m, runs in per_method.items()}}
+               "methods": {m: method_figures(runs) for m, runs in per_method.items()}, "made_with": made_with()}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "table.md").write_text(sweep_table(summary))
     plot_sweep(summary, out / "success.png")
