@@ -36,6 +36,21 @@ def given(name: str) -> bool:
     return source not in (None, click.core.ParameterSource.DEFAULT)
 
 
+def given_fields(values: dict[str, object], paths: dict[str, str]) -> dict:
+    """The config fields of the options that were given, nested by their dotted paths: with paths
+    {"alpha": "law.alpha"}, a given --alpha 0.5 is {"law": {"alpha": 0.5}}. Lay it over a --config file's
+    fields: a flag that was not given never overrides the file."""
+    out: dict = {}
+    for name, path in paths.items():
+        if given(name):
+            *parents, leaf = path.split(".")
+            tree = out
+            for p in parents:
+                tree = tree.setdefault(p, {})
+            tree[leaf] = values[name]
+    return out
+
+
 def bus_options(func=None, *, default_mode: str = "peer"):
     """Adds --connect, --rig, --mode and --bus-config, and passes `bus_config: BusConfig` to the command.
 

@@ -20,11 +20,15 @@ from services.bus.lifecycle import run_service, setup_logging
 from services.bus.operator import no_service, open_session
 from services.controller.config import ControlLaw, ControllerConfig
 from services.controller.validation import goal_id_of
-from services.options import bus_options, realtime_option
+from services.options import bus_options, given, given_fields, realtime_option
 from services.realtime import Realtime
 from services.tuned import controller_settings, merged
 
 EXIT_ACCEPTED, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
+CONTROLLER_FLAGS = {"clock": "clock", "features_source": "features_source", "alpha": "law.alpha",
+                    "max_linear_m_s": "law.max_linear_m_s", "max_angular_rad_s": "law.max_angular_rad_s",
+                    "offline": "online", "stop_when": "stop_when"}
+"""`dlo controller`'s options → the ControllerConfig fields they set (when given: else the --config file's)."""
 
 
 def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
@@ -65,7 +69,7 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
               help="Workspace box goals must lie in, m.")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="JSON file with ControllerConfig fields, over the task's reported settings (services/tuned.py); "
-                   "the flags above win.")
+                   "the flags above that are given win, the others keep the file's values.")
 @realtime_option
 @bus_options
 def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_rad_s, offline, start_phase, crossing,
@@ -88,10 +92,13 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
       dlo controller --task 2d --dlo-length-m 0.55 --workspace -1,-1,0,1,1,1
     """
     setup_logging()
-    base = merged(controller_settings(task), json.loads(config_path.read_text()) if config_path else {})
-    law = {**base["law"], "alpha": alpha, "max_linear_m_s": max_linear_m_s, "max_angular_rad_s": max_angular_rad_s}
-    cfg = {**base, "task": task, "clock": clock, "features_source": features_source, "law": law,
-           "online": not offline, "stop_when": stop_when}
+    file = json.loads(config_path.read_text()) if config_path else {}
+    task = task if given("task") else file.get("task", task)
+    flags = given_fields({"clock": clock, "features_source": features_source, "alpha": alpha,
+                          "max_linear_m_s": max_linear_m_s, "max_angular_rad_s": max_angular_rad_s,
+                          "offline": not offline, "stop_when": stop_when}, CONTROLLER_FLAGS)
+    base = merged(controller_settings(task), file)
+    cfg = {**merged(base, flags), "task": task}
     for field, flag in (("start", start_phase), ("crossing", crossing), ("approach", approach),
                         ("stuck", recovery)):
         if flag is not None:
@@ -105,7 +112,11 @@ def controller(task, clock, features_source, alpha, max_linear_m_s, max_angular_
     if workspace:
         box = _floats(workspace, 6, "--workspace")
         cfg["workspace_min_m"], cfg["workspace_max_m"] = box[:3], box[3:]
-    config = ControllerConfig.model_validate(cfg)
+    serve(ControllerConfig.model_validate(cfg), bus_config, realtime)
+
+
+def serve(config: ControllerConfig, bus_config: BusConfig, realtime: bool) -> None:
+    """The controller service with `config` until it is stopped."""
     from services.controller.service import ControllerService
 
     with run_service("controller", bus_config, announce=False, realtime=Realtime() if realtime else None) as svc:

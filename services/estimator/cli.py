@@ -12,7 +12,7 @@ import click
 import numpy as np
 
 from schemas.tasks import TASKS
-from services.options import bus_options, realtime_option
+from services.options import bus_options, given_fields, realtime_option
 from services.realtime import Realtime
 
 TASK = click.Choice(sorted(TASKS))
@@ -268,11 +268,11 @@ def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, 
 @click.option("--no-resume", is_flag=True, help="Start from the offline weights even if a state file exists.")
 @click.option("--keep-on-new-goal", is_flag=True, help="Do not reset to the offline weights when a new goal starts.")
 @click.option("--offline", is_flag=True, help="Never update online (the paper's 'w/o online' ablation).")
-@click.option("--eta1", type=float, default=1e-3, show_default=True, help="η1: gain of the task-error term of eq. 14.")
+@click.option("--eta1", type=float, default=None, help="η1: gain of the task-error term of eq. 14 [1e-3].")
 @click.option("--eta2", type=float, default=None,
               help="η2: gain of the approximation-error term [the task's reported setting: planar 50, 3d 200].")
-@click.option("--hold-off-s", type=float, default=2.0, show_default=True,
-              help="No update during the first seconds of motion after a reset, s.")
+@click.option("--hold-off-s", type=float, default=None,
+              help="No update during the first seconds of motion after a reset, s [2].")
 @click.option("--max-step-gain", type=float, default=None,
               help="Shorten an update that would remove more than this share of the approximation error at a "
                    "fixed state (inf: the paper's plain law; > 2 diverges) [the reported setting: 0.1].")
@@ -298,11 +298,13 @@ def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline
     from services.tuned import online_settings
 
     setup_logging()
-    given = {k: v for k, v in (("eta2", eta2), ("max_step_gain", max_step_gain)) if v is not None}
-    given.update(enabled=not offline, eta1=eta1, hold_off_s=hold_off_s)
+    rates = given_fields({"offline": not offline, "eta1": eta1, "eta2": eta2, "hold_off_s": hold_off_s,
+                          "max_step_gain": max_step_gain},
+                         {"offline": "enabled", "eta1": "eta1", "eta2": "eta2", "hold_off_s": "hold_off_s",
+                          "max_step_gain": "max_step_gain"})
     cfg = EstimatorConfig(task=task, model_path=model_path, state_file=state_file, resume=not no_resume,
                           reset_on_new_goal=not keep_on_new_goal, save_period_s=save_period_s,
-                          online=OnlineConfig(**{**online_settings(task), **given}))
+                          online=OnlineConfig(**{**online_settings(task), **rates}))
     try:
         serve(cfg, bus_config, realtime=Realtime() if realtime else None)
     except (FileNotFoundError, ValueError) as e:

@@ -73,12 +73,7 @@ class Stack:
         self.controller_config = log_dir / "controller.json"
         self.controller_config.write_text(cfg.controller.model_copy(update={"dlo_length_m": gf.object.length_m})
                                           .model_dump_json())
-        law = cfg.controller.law
-        self.controller_args = ["controller", "--task", cfg.task, "--clock", "sim", "--stop-when", "budget",
-                                "--config", str(self.controller_config), "--alpha", repr(law.alpha),
-                                "--max-linear-m-s", repr(law.max_linear_m_s),
-                                "--max-angular-rad-s", repr(law.max_angular_rad_s),
-                                *([] if cfg.controller.online else ["--offline"])]
+        self.controller_args = ["controller", "--config", str(self.controller_config)]  # the file holds every setting
         model = ["--model", str(cfg.model_path)] if cfg.model_path else []
         self.estimator_args = ["estimator", "--task", cfg.task, *model, "--state-file", str(log_dir / "estimator.npz"),
                                "--no-resume", *estimator_options(cfg)]

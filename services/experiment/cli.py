@@ -12,7 +12,7 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
-from services.options import check_twin_cameras, ray_option
+from services.options import check_twin_cameras, given, ray_option
 from services.tuned import merged
 
 
@@ -173,8 +173,9 @@ def eval_command(task, method, goals_path, out_dir, cases_text, workers, ray_add
     _set(over, "controller.stuck.enabled", recovery)
     fields = merged(base, over)
     fields.pop("task", None), fields.pop("method", None)
-    if features_source == "vision":
-        fields["features"] = "vision"
+    if given("features_source"):
+        fields["features"] = features_source
+    features_source = fields.get("features", features_source)
     if cameras is not None:
         if features_source != "vision":
             raise click.BadParameter("--cameras is for --features vision", param_hint="--cameras")

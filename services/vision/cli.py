@@ -10,7 +10,7 @@ import click
 import numpy as np
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options, check_twin_cameras
+from services.options import bus_options, check_twin_cameras, given_fields
 
 
 def _vector(text: str, n: int, what: str) -> np.ndarray:
@@ -88,7 +88,8 @@ def vision(ctx, source, calib, task, features, marker_radius_mm, ends, fps, conf
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--source") from None
     data = json.loads(config_path.read_text()) if config_path else {}
-    data.update(task=task, features=features)
+    data = {"task": task, "features": features, **data,
+            **given_fields({"task": task, "features": features}, {"task": "task", "features": "features"})}
     if marker_radius_mm is not None:
         data["marker_radius_m"] = marker_radius_mm / 1000
     config = VisionConfig.model_validate(data)
