@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 LOCK := requirements.lock
 
-.PHONY: setup lock test demo bench models clean
+.PHONY: setup lock test test-fast demo bench models clean
 
 setup: $(STAMP)
 
@@ -22,8 +22,12 @@ lock:
 	{ sed -n '1,/^[^#]/{/^#/p}' $(LOCK); .venv-lock/bin/python -m pip freeze --exclude-editable | sed 's/^torch==\(.*\)+cpu$$/torch==\1/'; } > $(LOCK).new
 	mv $(LOCK).new $(LOCK) && rm -rf .venv-lock
 
+# Every test, the 20 slowest timed (CI runs this); test-fast leaves out the `slow` and `stack` ones while editing.
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=20
+
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow and not stack"
 
 demo: setup
 	$(VENV)/bin/dlo demo

@@ -27,6 +27,17 @@ def wait_until(predicate, timeout_s: float = 5.0, poll_s: float = 0.005) -> bool
     return True
 
 
+def wait_for(get, timeout_s: float = 5.0, poll_s: float = 0.005):
+    """The first value of `get()` that is not None, or None once `timeout_s` has passed without one."""
+    got: list = [None]
+
+    def ready() -> bool:
+        got[0] = get()
+        return got[0] is not None
+
+    return got[0] if wait_until(ready, timeout_s, poll_s) else None
+
+
 def dlo_process(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
     """Start `dlo ARGS` as a separate process (spawned, never forked from a process with a session)."""
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
@@ -58,3 +69,15 @@ def bus(bus_config):
         b = Bus(session, bus_config.rig)
         yield b
         b.undeclare_all()
+
+
+@pytest.fixture(scope="session")
+def goal_2d_file(tmp_path_factory) -> Path:
+    """`dlo goals make --task 2d --dlo test --count 1 --seed 2`: the one 2D goal the stack tests send, made once
+    per session (each of them made it again before)."""
+    path = tmp_path_factory.mktemp("goal-2d") / "goals.json"
+    made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
+                           "--count", "1", "--seed", "2", "--out", str(path)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert made.returncode == 0, made.stdout + made.stderr
+    return path

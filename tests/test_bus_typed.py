@@ -13,6 +13,7 @@ from schemas.examples import concrete_suffix, example
 from schemas.keys import ALL_KEYS, JACOBIAN, ROBOT_COMMAND
 from schemas.messages import ALL_MESSAGES, JacobianReply, JacobianRequest, VelocityCommand
 from services.bus import Bus, Invalid, decode
+from tests.conftest import wait_for, wait_until
 
 CONCRETE = [(f"dlo/sim/{concrete_suffix(k)}", k.message) for k in ALL_KEYS]
 
@@ -24,15 +25,6 @@ def other(bus_config):
         b = Bus(session, bus_config.rig)
         yield b
         b.undeclare_all()
-
-
-def wait_until(predicate, timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
 
 
 def test_decode_turns_any_bad_payload_into_invalid():
@@ -110,9 +102,7 @@ def reply_for(request: JacobianRequest | Invalid) -> JacobianReply:
 def test_query_round_trip_and_bad_requests(bus, other):
     other.queryable(JACOBIAN, reply_for)
     request = example(JacobianRequest)
-    deadline = time.monotonic() + 10
-    while (reply := bus.query(JACOBIAN, request)) is None:  # until the queryable is known
-        assert time.monotonic() < deadline
+    reply = wait_for(lambda: bus.query(JACOBIAN, request), 10)  # until the queryable is known
     assert isinstance(reply, JacobianReply) and reply.ok and reply.targets == request.targets
     # a garbage request gets an answer saying why
     replies = list(bus.session.get(bus.key(JACOBIAN), payload=b"\x00\x01", timeout=2.0))

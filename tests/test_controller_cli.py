@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from conftest import ROOT
 from services.controller.cli import new_goal_id
@@ -20,6 +21,7 @@ def dlo(*args, endpoint, timeout=60) -> subprocess.CompletedProcess:
                           timeout=timeout, env={**os.environ, "DLO_CONNECT": endpoint})
 
 
+@pytest.mark.slow
 def test_send_wait_status_and_their_exit_codes(router, bus_config, bus):
     nobody = dlo("goal", "send", "--positions", "[[0, 0]]", "--targets", "[0]", "--timeout-s", "1", endpoint=router)
     assert nobody.returncode == 1 and "no controller" in nobody.stderr

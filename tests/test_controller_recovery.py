@@ -139,6 +139,7 @@ def test_a_goal_on_the_other_branch_is_reached_from_a_bent_start(planar_goals):
     assert [name for _, name in case["stages"]][:3] == ["crossing", "approach", "tracking"]
 
 
+@pytest.mark.slow
 def test_an_object_bent_to_the_goals_side_approaches_the_goals_end_poses(planar_goals):
     gf = planar_goals
     L = gf.object.length_m

@@ -24,6 +24,7 @@ from services.bus.inbox import Inbox
 from services.controller.config import ControllerConfig
 from services.controller.control_law import axis_limits, is_safe_command
 from services.controller.service import ControllerService
+from tests.conftest import wait_until
 
 SPEC = task_spec("2d")
 BOUNDS = axis_limits(SPEC, 0.1, 0.5)
@@ -213,13 +214,9 @@ def wait_status(boxes, predicate, timeout_s=5.0) -> ControllerStatus:
 
 
 def commands_after(plant, stamp_ns, count, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        after = [c for c in plant.commands if c.stamp_ns > stamp_ns]
-        if len(after) >= count:
-            return after
-        time.sleep(0.02)
-    raise AssertionError(f"fewer than {count} commands after the status")
+    after = lambda: [c for c in plant.commands if c.stamp_ns > stamp_ns]  # noqa: E731
+    assert wait_until(lambda: len(after()) >= count, timeout_s), f"fewer than {count} commands after the status"
+    return after()
 
 
 def test_wall_clock_stale_features_and_dead_estimator_stop_the_motion(bus_config, bus):

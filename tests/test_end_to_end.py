@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 
+import pytest
 import zenoh
 
 from conftest import ROOT, free_port, wait_until
@@ -28,22 +29,13 @@ def dlo(*args, endpoint, timeout=120, **kwargs) -> subprocess.CompletedProcess:
                           timeout=timeout, env={**os.environ, "DLO_CONNECT": endpoint, "PYTHONUNBUFFERED": "1"}, **kwargs)
 
 
-def start_goals_make(out) -> subprocess.Popen:
-    """`dlo goals make` of the 2D test object's goal in the background (it takes a while; the stack starts meanwhile)."""
-    return subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
-                             "--count", "1", "--seed", "2", "--out", str(out)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def test_a_goal_from_goals_make_succeeds_and_the_run_is_recorded(tmp_path):
+@pytest.mark.stack
+def test_a_goal_from_goals_make_succeeds_and_the_run_is_recorded(tmp_path, goal_2d_file):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    goals, run_dir, rec = tmp_path / "goals.json", tmp_path / "run", tmp_path / "rec"
-    maker = start_goals_make(goals)
+    goals, run_dir, rec = goal_2d_file, tmp_path / "run", tmp_path / "rec"
     up = dlo("up", "--task", "2d", "--clock", "sim", "--run-dir", str(run_dir), "--record-dir", str(rec), endpoint=endpoint)
     try:
         assert up.returncode == 0, up.stdout + up.stderr
-        out, _ = maker.communicate(timeout=120)
-        assert maker.returncode == 0, out
         with zenoh.open(BusConfig(connect=[endpoint]).zenoh_config()) as session:
             bus = Bus(session, "sim")
             commands, states = [], []
@@ -82,8 +74,6 @@ def test_a_goal_from_goals_make_succeeds_and_the_run_is_recorded(tmp_path):
         moving = [c for c in commands if isinstance(c, VelocityCommand) and c.goal_id == "e2e"]
         assert len(moving) > 5
     finally:
-        if maker.poll() is None:
-            maker.kill()
         down = dlo("down", "--run-dir", str(run_dir), endpoint=endpoint)
     assert down.returncode == 0, down.stderr
     files = list(rec.glob("*.mcap"))

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 from click.testing import CliRunner
+import pytest
 
 from services.cli import main
 from services.estimator.core import predict_feature_velocities
@@ -40,6 +41,7 @@ def test_rollouts_are_exact_for_the_true_field_and_start_within_runs():
     np.testing.assert_allclose(still, moved)
 
 
+@pytest.mark.slow
 def test_offline_eval_writes_plots_and_tables(tmp_path):
     field = JacobianField("2d", seed=4)
     single = save_samples(tmp_path / "single-2d.npz", synthetic_trajectory("2d", 100, field, seed=2, episodes=4))

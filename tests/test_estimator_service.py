@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -15,7 +14,7 @@ from services.bus.typed import Invalid
 from services.estimator import core
 from services.estimator.model import RBFNModel, save_checkpoint
 from services.estimator.synthetic import random_states
-from tests.conftest import dlo_process, stop_process
+from tests.conftest import dlo_process, stop_process, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -39,13 +38,10 @@ def request(goal_id="g1", transition=True, **kw) -> JacobianRequest:
 
 
 def wait_reply(bus, req, deadline_s=30.0):
-    deadline = time.monotonic() + deadline_s
-    while time.monotonic() < deadline:
-        reply = bus.query(keys.JACOBIAN, req, timeout_s=1.0)
-        if reply is not None:
-            return reply
-        time.sleep(0.1)
-    raise TimeoutError("the estimator never answered")
+    reply = wait_for(lambda: bus.query(keys.JACOBIAN, req, timeout_s=1.0), deadline_s, poll_s=0.1)
+    if reply is None:
+        raise TimeoutError("the estimator never answered")
+    return reply
 
 
 def start(router, model_path, state_file, *extra):
@@ -54,6 +50,7 @@ def start(router, model_path, state_file, *extra):
                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_estimator_serves_learns_resets_logs_and_resumes(router, bus, model_file, tmp_path):
     path, model = model_file
     state_file = tmp_path / "state.npz"

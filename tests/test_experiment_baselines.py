@@ -18,6 +18,7 @@ from services.experiment.sac import SACTrainConfig, load_policy, read_record, sh
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method, model", [("fkm-mpc", shipped_fkm_path("2d")), ("sac", shipped_policy_path("2d"))])
 def test_a_two_case_eval_runs_end_to_end(method, model, tmp_path):
     out = tmp_path / method
@@ -61,6 +62,7 @@ def test_the_forward_model_checkpoint_predicts_as_the_trained_model(tmp_path):
     assert back.meta["train_samples"] == 400 and back.meta["task"] == "3d"
 
 
+@pytest.mark.slow
 def test_a_short_sac_training_writes_a_policy_that_acts_within_the_bounds(tmp_path):
     record = train_sac(SACTrainConfig(task="2d", steps=160, envs=1, learning_starts=100, batch_size=32,
                                       net_arch=[32, 32], dlo="train-3"), tmp_path / "p.pt", progress=False)

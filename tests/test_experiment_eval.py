@@ -33,6 +33,7 @@ def read_cases(out):
     return [json.loads(line) for line in (out / "cases.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_a_small_eval_writes_every_file(goals_file, tmp_path):
     out = tmp_path / "ours"
     run_eval("--task", "2d", "--method", "ours", "--goals", str(goals_file), "--out", str(out),
@@ -107,6 +108,7 @@ def test_resume_keeps_the_finished_cases_and_runs_the_others(goals_file, tmp_pat
     assert summary["resumed_cases"] == 1 and summary["cases"] == 2 and not (out / "cases.partial.jsonl").exists()
 
 
+@pytest.mark.stack
 def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):
     # updates at any error (in 3 s the error stays over the 10 cm the planar default waits for), and a step
     # cap other than the default: both must reach the services
@@ -122,6 +124,7 @@ def test_via_bus_reaches_the_same_outcome_as_in_process(goals_file, tmp_path):
     assert np.allclose(bus["errors_m"], local["errors_m"], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_eval_with_vision_in_the_loop(tmp_path):
     goals = tmp_path / "goals-3d.json"
     make_goals("3d", resolve_one("test"), count=2, seed=7, motion_s=(2.0, 3.0)).save(goals)

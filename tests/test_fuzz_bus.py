@@ -12,6 +12,7 @@ import threading
 from collections import Counter
 
 import numpy as np
+import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -57,6 +58,7 @@ def dlo(*args: str) -> subprocess.CompletedProcess:
                           timeout=180, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
+@pytest.mark.stack
 def test_fuzzed_payloads_on_every_key_kill_nothing_and_are_recorded_as_invalid(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run_dir, rec = tmp_path / "run", tmp_path / "rec"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, free_port
+from conftest import ROOT, free_port, wait_until
 from services.launcher.compose import DEFAULT_COMPOSE, interpolate, load_plan, parse_duration_s
 from services.launcher.supervisor import pid_alive, read_state
 
@@ -81,14 +81,14 @@ def dlo(*args, timeout=60) -> subprocess.CompletedProcess:
 
 
 def wait_state(run_dir: Path, predicate, timeout_s=20.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    state = None
-    while time.monotonic() < deadline:
-        state = read_state(run_dir)
-        if state and predicate(state):
-            return state
-        time.sleep(0.05)
-    raise AssertionError(f"state never matched: {state}")
+    seen: list = [None]
+
+    def matched() -> bool:
+        seen[0] = read_state(run_dir)
+        return bool(seen[0]) and predicate(seen[0])
+
+    assert wait_until(matched, timeout_s, poll_s=0.05), f"state never matched: {seen[0]}"
+    return seen[0]
 
 
 def up(compose: Path, run_dir: Path, port: int, *extra):
@@ -96,6 +96,7 @@ def up(compose: Path, run_dir: Path, port: int, *extra):
                "--record-dir", str(run_dir / "rec"), *extra)
 
 
+@pytest.mark.stack
 def test_up_and_down_two_stacks_side_by_side(tmp_path):
     compose = write_compose(tmp_path / "c.yaml", f"""\
         worker:
@@ -134,6 +135,7 @@ def test_up_and_down_two_stacks_side_by_side(tmp_path):
     assert not any(pid_alive(p) for p in pids)
 
 
+@pytest.mark.slow
 def test_a_crashing_service_is_restarted_then_the_stack_stops(tmp_path):
     compose = write_compose(tmp_path / "c.yaml", f"""\
         flaky:
@@ -150,14 +152,12 @@ def test_a_crashing_service_is_restarted_then_the_stack_stops(tmp_path):
         final = wait_state(run_dir, lambda s: s["services"]["router"]["state"] == "stopped", 10)
         assert final["services"]["flaky"]["restarts"] == 2
         assert (run_dir / "logs" / "flaky.log").read_text().count("starting:") == 3
-        deadline = time.monotonic() + 10
-        while pid_alive(final["supervisor_pid"]) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not pid_alive(final["supervisor_pid"])  # the supervisor ends with its stack
+        assert wait_until(lambda: not pid_alive(final["supervisor_pid"]), 10, poll_s=0.05)  # it ends with its stack
     finally:
         dlo("down", "--run-dir", str(run_dir), "--connect", f"tcp/127.0.0.1:{port}")
 
 
+@pytest.mark.slow
 def test_a_service_whose_policy_is_stop_stops_the_stack(tmp_path):
     compose = write_compose(tmp_path / "c.yaml", f"""\
         worker:

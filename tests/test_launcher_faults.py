@@ -9,6 +9,7 @@ import signal
 import sys
 import textwrap
 
+import pytest
 import zenoh
 
 from conftest import free_port
@@ -49,6 +50,7 @@ def test_the_outcome_of_an_interrupted_goal_says_what_happened():
     assert interrupted_outcome("controller", -9, True, None, now) is None
 
 
+@pytest.mark.stack
 def test_a_killed_router_is_restarted_and_a_killed_controller_ends_its_goal(tmp_path):
     compose = write_compose(tmp_path / "c.yaml", f"""\
         controller:

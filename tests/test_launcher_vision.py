@@ -15,7 +15,7 @@ from conftest import free_port
 from services.launcher.compose import DEFAULT_COMPOSE, load_plan
 from services.launcher.stack import StackError, features_variables
 from services.recorder.reader import read_messages
-from test_end_to_end import dlo, start_goals_make
+from test_end_to_end import dlo
 
 
 def compose_env(features: str, cameras: int = 1) -> dict[str, str]:
@@ -51,23 +51,19 @@ def test_depending_on_a_service_of_an_inactive_profile_says_so(tmp_path):
     assert [p.name for p in load_plan(f, {"COMPOSE_PROFILES": "other, extra"})] == ["a", "b"]
 
 
-def test_with_vision_in_the_loop_a_goal_from_goals_make_succeeds(tmp_path):
+@pytest.mark.stack
+def test_with_vision_in_the_loop_a_goal_from_goals_make_succeeds(tmp_path, goal_2d_file):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    goals, run_dir, rec = tmp_path / "goals.json", tmp_path / "run", tmp_path / "rec"
-    maker = start_goals_make(goals)
+    goals, run_dir, rec = goal_2d_file, tmp_path / "run", tmp_path / "rec"
     up = dlo("up", "--task", "2d", "--clock", "sim", "--features", "vision", "--run-dir", str(run_dir), "--record-dir", str(rec),
              endpoint=endpoint)
     try:
         assert up.returncode == 0, up.stdout + up.stderr
         assert re.search(r"vision +pid +\d+ +running", up.stdout), up.stdout
-        out, _ = maker.communicate(timeout=120)
-        assert maker.returncode == 0, out
         sent = dlo("goal", "send", str(goals), "--index", "0", "--goal-id", "seen", endpoint=endpoint)
         assert sent.returncode == 0, sent.stdout + sent.stderr
         waited = dlo("goal", "wait", "--goal-id", "seen", "--quiet", "--timeout-s", "90", endpoint=endpoint, timeout=120)
     finally:
-        if maker.poll() is None:
-            maker.kill()
         down = dlo("down", "--run-dir", str(run_dir), endpoint=endpoint)
     assert down.returncode == 0, down.stderr
     assert waited.returncode == 0, waited.stdout + waited.stderr

@@ -115,11 +115,9 @@ for name, cfg in json.loads(sys.argv[1]).items():
 """
 
 
-def test_an_operator_on_another_host_reaches_a_goal_and_a_stranger_is_refused(tmp_path):
-    goals = tmp_path / "goals.json"
-    maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
-                              "--count", "1", "--seed", "2", "--out", str(goals)], cwd=ROOT,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+@pytest.mark.stack
+def test_an_operator_on_another_host_reaches_a_goal_and_a_stranger_is_refused(tmp_path, goal_2d_file):
+    goals = goal_2d_file
     creds = tmp_path / "credentials"
     endpoint = f"tls/{ROUTER_IP}:{PORT}"
     make_credentials(creds, endpoint, [ROUTER_IP])
@@ -145,8 +143,6 @@ def test_an_operator_on_another_host_reaches_a_goal_and_a_stranger_is_refused(tm
         alive = run_in_ns(operator_ns, "-c", WAIT_ALIVE, file("viewer"), "robot_io", "estimator", "controller",
                           timeout_s=90)
         assert alive.returncode == 0, alive.stderr + "".join(p.read_text() for p in logs.iterdir())
-        made, _ = maker.communicate(timeout=120)
-        assert maker.returncode == 0, made
         sent = run_in_ns(operator_ns, "-m", "services.cli", "goal", "send", str(goals), "--goal-id", "remote-1",
                          "--timeout-s", "20", "--bus-config", file("operator"), timeout_s=60)
         assert sent.returncode == 0 and "accepted" in sent.stdout, sent.stdout + sent.stderr

@@ -48,6 +48,7 @@ def run(args: list[str], cwd: Path, env: dict, timeout_s: float = 120, stdin: st
     return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout_s, input=stdin)
 
 
+@pytest.mark.stack
 def test_the_readme_examples_work_as_written_on_the_default_stack(stack_env, tmp_path):
     env, port = stack_env
     env["XDG_STATE_HOME"] = str(tmp_path / "state")  # the default run directory, kept out of the home

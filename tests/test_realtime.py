@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 from services.realtime import LOOP_ROLES, Realtime, enter_realtime, loop_core, shared_cores
 
 
@@ -42,6 +44,7 @@ def test_granted_real_time_is_said_and_pins_the_process(monkeypatch):
     assert said == ["pinned to core 2", f"SCHED_FIFO priority {Realtime().priority}"]
 
 
+@pytest.mark.slow
 def test_a_loop_service_started_with_realtime_says_what_it_got(router, bus, tmp_path):
     import subprocess
 

@@ -18,7 +18,7 @@ from schemas.keys import ALL_KEYS, ROBOT_STATE
 from schemas.messages import ALL_MESSAGES, EndEffectorState, InvalidMessage, JacobianRequest, RecordingGap, Transition
 from services.recorder.reader import message_counts, read_messages
 from services.recorder.records import invalid_topic
-from conftest import dlo_process, stop_process
+from conftest import dlo_process, stop_process, wait_until
 
 N = 15
 
@@ -49,14 +49,11 @@ def terminate(proc: subprocess.Popen) -> tuple[float, str]:
 
 def wait_recorded(out: Path, done, timeout_s: float = 10.0) -> None:
     """Poll the growing .mcap.part (flushed every second) until `done(counts per topic)`."""
-    deadline = time.monotonic() + timeout_s
-    while True:
+    def counts() -> dict:
         parts = list(out.glob("*.mcap.part"))
-        counts = message_counts(parts[0]) if parts else {}
-        if done(counts):
-            return
-        assert time.monotonic() < deadline, f"not recorded in {timeout_s} s: {counts}"
-        time.sleep(0.05)
+        return message_counts(parts[0]) if parts else {}
+
+    assert wait_until(lambda: done(counts()), timeout_s, poll_s=0.05), f"not recorded in {timeout_s} s: {counts()}"
 
 
 def finished_file(out: Path) -> Path:
@@ -137,10 +134,8 @@ def test_garbage_and_wrong_schema_on_every_key_are_recorded_as_invalid(router, b
     session = bus.session
     publishers = {k: session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK) for k in keys}
     try:
-        deadline = time.monotonic() + 10
-        while not all(p.matching_status.matching for p in publishers.values()):
-            assert time.monotonic() < deadline, "recorder subscription not seen"
-            time.sleep(0.01)
+        assert wait_until(lambda: all(p.matching_status.matching for p in publishers.values()), 10), \
+            "recorder subscription not seen"
         for k, p in publishers.items():
             for g in garbage:
                 p.put(g)

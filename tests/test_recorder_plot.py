@@ -130,6 +130,7 @@ def plot(*args: str):
     return CliRunner().invoke(record, ["plot", *args])
 
 
+@pytest.mark.slow
 def test_plot_writes_a_png_next_to_the_file_and_prints_one_line_per_goal(tmp_path):
     path = write_recording(tmp_path / "run.mcap", scenario(), garbage_on=GOAL.on())
     result = plot(str(path))

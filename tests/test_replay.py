@@ -32,26 +32,19 @@ def dlo(*args, endpoint: str | None = None, timeout: float = 120) -> subprocess.
                           timeout=timeout, env={**os.environ, **env})
 
 
-def record_one_goal(tmp, clock: str, budget_s: float):
-    """The MCAP directory of one 2D goal run with `clock` by the stack of `dlo up`."""
+def record_one_goal(tmp, goals, clock: str, budget_s: float):
+    """The MCAP directory of one 2D goal (of the goals file `goals`) run with `clock` by the stack of `dlo up`."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    goals, run_dir, rec = tmp / "goals.json", tmp / "run", tmp / "rec"
-    maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
-                              "--count", "1", "--seed", "2", "--out", str(goals)], cwd=ROOT,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run_dir, rec = tmp / "run", tmp / "rec"
     up = dlo("up", "--task", "2d", "--clock", clock, "--run-dir", str(run_dir), "--record-dir", str(rec),
              endpoint=endpoint)
     try:
         assert up.returncode == 0, up.stdout + up.stderr
-        out, _ = maker.communicate(timeout=120)
-        assert maker.returncode == 0, out
         sent = dlo("goal", "send", str(goals), "--goal-id", "g0", "--time-budget-s", str(budget_s), endpoint=endpoint)
         assert sent.returncode == 0, sent.stdout + sent.stderr
         waited = dlo("goal", "wait", "--goal-id", "g0", "--quiet", "--timeout-s", "90", endpoint=endpoint)
         assert waited.returncode in (0, 1) and "goal 'g0'" in waited.stdout, waited.stdout + waited.stderr
     finally:
-        if maker.poll() is None:
-            maker.kill()
         down = dlo("down", "--run-dir", str(run_dir), endpoint=endpoint)
     assert down.returncode == 0, down.stderr
     assert list(rec.glob("*.mcap")), list(rec.iterdir())
@@ -59,11 +52,12 @@ def record_one_goal(tmp, clock: str, budget_s: float):
 
 
 @pytest.fixture(scope="module")
-def sim_recording(tmp_path_factory):
+def sim_recording(tmp_path_factory, goal_2d_file):
     """One 2D goal (8 s budget) in sim clock."""
-    return record_one_goal(tmp_path_factory.mktemp("replay"), "sim", 8)
+    return record_one_goal(tmp_path_factory.mktemp("replay"), goal_2d_file, "sim", 8)
 
 
+@pytest.mark.stack
 def test_rerun_of_a_sim_goal_is_identical_and_a_changed_gain_differs_from_the_first_tick(sim_recording, tmp_path):
     same = dlo("replay", "rerun", str(sim_recording), "--json")
     assert same.returncode == 0, same.stdout + same.stderr
@@ -85,8 +79,9 @@ def test_rerun_of_a_sim_goal_is_identical_and_a_changed_gain_differs_from_the_fi
     assert diverged["max_jacobian_diff"] == 0  # the estimator learnt from the same recorded transitions
 
 
-def test_rerun_of_a_wall_clock_goal_is_identical_too(tmp_path):
-    rec = record_one_goal(tmp_path, "wall", 15)
+@pytest.mark.stack
+def test_rerun_of_a_wall_clock_goal_is_identical_too(tmp_path, goal_2d_file):
+    rec = record_one_goal(tmp_path, goal_2d_file, "wall", 15)
     learnt = [r.message for r in read_messages(rec, topics={keys.JACOBIAN_REPLY_LOG.on()}) if r.message.get("updated")]
     assert learnt, "the goal never reached the online updates: nothing to compare"
     same = dlo("replay", "rerun", str(rec), "--json")
@@ -100,6 +95,7 @@ def _statuses(rec):
             if r.message.get("goal_id") == "g0"]
 
 
+@pytest.mark.stack
 def test_model_eval_scores_the_model_on_the_recorded_transitions(sim_recording):
     out = dlo("model", "eval", "--task", "2d", "--mcap", str(sim_recording))
     assert out.returncode == 0, out.stdout + out.stderr
@@ -112,6 +108,7 @@ def test_model_eval_scores_the_model_on_the_recorded_transitions(sim_recording):
     assert 0 < result["relative_error"] < 1
 
 
+@pytest.mark.stack
 def test_train_from_mcap_makes_a_model_of_the_recorded_motion(sim_recording, tmp_path):
     model = tmp_path / "rig-2d.pt"
     out = dlo("train", "--from-mcap", str(sim_recording), "--task", "2d", "--out", str(model), "--q", "8",

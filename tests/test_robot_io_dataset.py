@@ -29,6 +29,7 @@ def test_work_is_cut_into_episodes_that_cover_every_sample():
     assert units == [(0, 0, 300), (0, 1, 300), (0, 2, 100), (1, 0, 300), (1, 1, 300), (1, 2, 100)]
 
 
+@pytest.mark.slow
 def test_same_seed_same_data_whatever_the_number_of_workers(small_2d):
     cfg, objects, ds = small_2d
     one = collect(cfg.model_copy(update={"workers": 1}), objects, progress=False)
@@ -79,6 +80,7 @@ def test_an_object_in_3d_is_collected_sound():
     assert np.ptp(ds.x[:, :, 2]) > 0.05 and np.ptp(ds.ends_pos[:, :, 2]) > 0.02  # it moves in 3D
 
 
+@pytest.mark.slow
 def test_dlo_collect_writes_the_file_only_when_complete(tmp_path):
     out = tmp_path / "real.npz"
     res = subprocess.run([sys.executable, "-m", "services.cli", "collect", "--task", "real2d", "--dlo", "train-2",

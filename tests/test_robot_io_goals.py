@@ -51,6 +51,7 @@ def test_goals_file_round_trip_and_goal_message(goals_2d, tmp_path):
     assert GoalShape.from_json_bytes(msg.to_json_bytes()) == msg
 
 
+@pytest.mark.slow
 def test_dlo_goals_make_cli(tmp_path):
     out = tmp_path / "g.json"
     res = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "real2d", "--dlo-seed", "3",

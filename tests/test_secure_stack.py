@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from conftest import ROOT, free_port
 from services.bus.acl import ROLES
 from services.launcher.compose import DEFAULT_COMPOSE, load_plan
@@ -28,6 +30,7 @@ def secrets_of(credentials) -> list[bytes]:
     return [s.encode() for s in passwords + keys]
 
 
+@pytest.mark.stack
 def test_a_secure_stack_comes_up_with_clients_only_and_keeps_its_secrets(tmp_path):
     endpoint = f"tls/127.0.0.1:{free_port()}"
     run_dir, rec = tmp_path / "run", tmp_path / "rec"

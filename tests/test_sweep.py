@@ -77,6 +77,7 @@ def test_a_sweep_writes_its_summary_and_an_interrupted_one_runs_only_what_is_mis
     assert again["methods"] == summary["methods"]
 
 
+@pytest.mark.slow
 def test_ray_gives_the_results_the_local_pool_gives(tmp_path):
     pytest.importorskip("ray")
     path = tmp_path / "goals.json"
@@ -91,6 +92,7 @@ def test_ray_gives_the_results_the_local_pool_gives(tmp_path):
         assert a["final_positions"] == b["final_positions"]
 
 
+@pytest.mark.slow
 def test_a_pool_kept_across_batches_gives_what_this_process_gives(tmp_path):
     """The sweep's one pool: goals made in its workers, then cases run on the twins those workers keep."""
     dlo = resolve_one("test")

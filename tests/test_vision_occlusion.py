@@ -156,6 +156,7 @@ def test_the_object_hiding_its_own_markers_in_3d(thick_3d):
     assert result["mean_error_mm"] <= 5.0 and result["predicted_max_error_mm"] <= 15.0, result
 
 
+@pytest.mark.slow
 def test_a_second_view_sees_what_the_object_hides_from_the_first(thick_3d):
     one = thick_3d
     two = run_check("3d", "test", 9, frames=14, seed=0, progress=False, cameras=2)

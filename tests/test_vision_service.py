@@ -12,7 +12,7 @@ import pytest
 from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, ServiceHealth
 from services.vision.twin_camera import TwinCamera, TwinCameraConfig
-from tests.conftest import dlo_process, stop_process
+from tests.conftest import dlo_process, stop_process, wait_until
 from tests.test_vision_twin import connected_twin, twin2d  # noqa: F401 - twin2d: the fixture
 
 
@@ -76,6 +76,7 @@ def twin3d():
     yield from connected_twin("3d")
 
 
+@pytest.mark.slow
 def test_vision_service_fuses_the_frames_of_two_cameras_of_each_instant(router, bus, twin3d):
     """`dlo vision --cameras 2`: the front and side frames of one instant, a pipeline each, fused; a camera whose
     frame is unusable or missing leaves the instant to the other one, and the health says so."""
@@ -140,14 +141,13 @@ def test_camera_publisher_sends_frames_of_the_state_at_its_rate(bus, twin2d):
     assert sent == [True, False, True, False, True]
     twin2d.reset()  # simulated time starts again: so do the frames
     assert camera.after_state(0, twin2d.sim_time_s)
-    deadline = time.monotonic() + 5
-    while len(frames) < 4 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(lambda: len(frames) >= 4, 5)
     assert [f.step for f in frames] == [0, 2, 4, 0]
     assert frames[1].sim_time_s == pytest.approx(0.2) and frames[0].plane_z_m == pytest.approx(0.004)
     assert frames[0].encoding == "jpeg" and frames[0].width == 640 and frames[0].marker_radius_m == pytest.approx(0.011)
 
 
+@pytest.mark.slow
 def test_vision_reads_image_files_with_a_calibration(router, bus, tmp_path):
     import cv2
 
@@ -171,14 +171,13 @@ def test_vision_reads_image_files_with_a_calibration(router, bus, tmp_path):
         assert proc.wait(30) == 0, proc.stdout.read().decode(errors="replace")
     finally:
         stop_process(proc)
-    deadline = time.monotonic() + 5
-    while len(got) < 3 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(lambda: len(got) >= 3, 5)
     assert [m.valid for m in got] == [True] * 3, [m.reason for m in got]
     for msg, pts in zip(got, shapes):
         assert np.abs(np.array(msg.positions) - pts[:, :2]).max() < 0.001
 
 
+@pytest.mark.slow
 def test_vision_in_the_loop_with_robot_io_publishing_the_camera(router, bus):
     """robot-io --camera in lockstep: each command -> a state, twin features and a frame of the same step;
     dlo vision answers every frame with features of that step, matching the ground truth."""
