@@ -87,6 +87,7 @@ def refused(config: dict) -> bool:
     return False
 
 
+@pytest.mark.stack
 def test_plain_tcp_to_the_tls_port_is_refused(stack):
     sec, _ = stack
     config = sec.config("controller")
@@ -95,6 +96,7 @@ def test_plain_tcp_to_the_tls_port_is_refused(stack):
     assert refused(config)
 
 
+@pytest.mark.stack
 def test_tls_without_credentials_is_refused(stack):
     sec, _ = stack
     config = sec.config("controller")
@@ -102,6 +104,7 @@ def test_tls_without_credentials_is_refused(stack):
     assert refused(config)
 
 
+@pytest.mark.stack
 def test_a_wrong_password_is_refused(stack):
     sec, _ = stack
     config = sec.config("controller")
@@ -113,6 +116,7 @@ def test_a_wrong_password_is_refused(stack):
     assert not refused(sec.config("controller"))  # the right one gets in
 
 
+@pytest.mark.stack
 def test_the_viewer_cannot_put_a_goal(stack):
     sec, watch = stack
     goal = GoalShape(goal_id="from-viewer", positions=[[3.0, 0.0]], targets=[0])
@@ -126,6 +130,7 @@ def test_the_viewer_cannot_put_a_goal(stack):
     assert not watch.answered("from-viewer") and watch.steps() == before
 
 
+@pytest.mark.stack
 @pytest.mark.parametrize("role", sorted(set(ROLES) - {"controller"}))
 def test_only_the_controller_puts_velocity_commands(stack, role):
     sec, watch = stack
@@ -143,6 +148,7 @@ def test_only_the_controller_puts_velocity_commands(stack, role):
     assert stepped.step == before + 1 and not any(stepped.r_dot_applied)  # only the probe's zero step
 
 
+@pytest.mark.stack
 def test_the_credentials_files_are_private_and_complete(stack):
     sec, _ = stack
     for role in (*ROLES, "router"):
@@ -213,6 +219,7 @@ def moving_speedl(arm, since: int = 0) -> int:
     return sum(any(v != 0 for v in args[0]) for args in arm.args("speedL")[since:])
 
 
+@pytest.mark.stack
 def test_only_the_operator_clears_a_fault_and_clearing_does_not_resume_the_goal(stack):
     sec, _ = stack
     rig = "ur"
@@ -247,6 +254,7 @@ def test_only_the_operator_clears_a_fault_and_clearing_does_not_resume_the_goal(
         assert wait_until(lambda: moving_speedl(arm, after_fault) > 0, 5)  # a new goal does
 
 
+@pytest.mark.stack
 def test_the_readme_operator_snippet_works(stack):
     sec, watch = stack
     readme = (ROOT / "README.md").read_text()
@@ -258,6 +266,7 @@ def test_the_readme_operator_snippet_works(stack):
         operator.put("dlo/sim/goal/cancel", b'{"goal_id": "g1"}')
 
 
+@pytest.mark.stack
 @pytest.mark.parametrize("role", sorted(set(ROLES) - {"operator"}))
 def test_only_the_operator_resets_or_homes_the_robot(stack, role):
     sec, watch = stack

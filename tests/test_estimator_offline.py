@@ -65,5 +65,6 @@ def test_offline_eval_writes_plots_and_tables(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert [row["train_samples"] for row in results["samples"]["rows"]] == [50, 300]
     assert results["representation"]["folds"] == 2
+    assert results["made_with"]["packages"]["torch"].startswith("2.13.0")  # what it was made with
     assert all(results["samples"]["rows"][0][k]["mean_m"] > 0 for k in ("rbfn", "mlp", "bilstm"))
     assert "| relative state input |" in (out / "representation.md").read_text()

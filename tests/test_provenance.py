@@ -6,7 +6,7 @@ import json
 import subprocess
 from importlib import metadata
 
-from services.experiment.provenance import made_with
+from services.provenance import made_with
 from services.experiment.report import write_outputs
 from tests.conftest import ROOT
 

@@ -126,6 +126,7 @@ def test_train_from_mcap_makes_a_model_of_the_recorded_motion(sim_recording, tmp
     assert report.max_jacobian_diff > 0 and not report.identical and report.goals[0].ticks > 50
 
 
+@pytest.mark.stack
 def test_replay_play_under_another_rig_delivers_every_message_of_the_topics_in_order(sim_recording, router):
     recorded = [(r.topic, r.log_time_ns) for r in read_messages(sim_recording)
                 if r.topic.startswith("dlo/sim/robot/")]

@@ -25,6 +25,7 @@ from tqdm import tqdm
 from services.estimator.forward_models import ForwardConfig, ForwardModel
 from services.estimator.samples import Samples, load_samples
 from services.estimator.training import TrainConfig, evaluate, train_rbfn
+from services.provenance import made_with
 
 HORIZON = 10
 TRANSLATION_M = 0.2
@@ -222,6 +223,7 @@ def run_offline_eval(task: str, out: Path, data_path: Path | None = None, test_d
         train = load_samples(Path(data_path or f"data/train-{task}.npz"))
         results["representation"] = study_representation(train, folds, test_samples, epochs, seed)
         write_representation_report(task, results["representation"], out)
+    results["made_with"] = made_with()
     results_file.write_text(json.dumps(results, indent=1))
     write_readme(task, out)
     print(f"wrote {out}/", flush=True)

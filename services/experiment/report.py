@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from services.experiment.config import METHOD_LABELS, METHODS
-from services.experiment.provenance import made_with
+from services.provenance import made_with
 
 PAPER_TABLE_II = {  # the paper's simulation results: (samples, successes of 100, avg error cm, avg time s)
     "2d": {"FKM+MPC": ("180k", 82, 1.662, 10.488), "WLS": ("-", 85, 0.992, 14.351), "SAC": ("1000k", 42, 3.185, 6.486),

@@ -118,7 +118,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
     `on_case(method, object, case)` as each case of a run ends, `on_run(method, object, summary)` as a run
     ends or is found done."""
     from services.experiment.config import EvalConfig
-    from services.experiment.provenance import made_with
+    from services.provenance import made_with
     from services.experiment.report import summarize, write_outputs
     from services.experiment.runner import offline_model, run_cases
     from services.robot_io.goals import load_goals, make_goals

@@ -1,11 +1,12 @@
 """What a result was made with: the git commit of the code, the version of every installed package and the
 processor's instruction sets the math libraries choose their kernels by.
 
-Every results summary records it (`made_with`), so a run that re-runs differently can be told apart from
-one made with other code or other packages (`make setup` installs the versions of requirements.lock). The
-kernels matter too: OpenBLAS (numpy), MKL (torch) and numpy's own loops pick them at run time from the
-processor (AVX-512 or not) or from the environment variables below, and a kernel rounds differently in
-the last bits, which a closed loop carries into every later digit (results/README.md: re-running).
+Every results summary (dlo eval, dlo sweep, dlo offline-eval) records it (`made_with`), so a run that
+re-runs differently can be told apart from one made with other code or other packages (`make setup`
+installs the versions of requirements.lock). The kernels matter too: OpenBLAS (numpy), MKL (torch) and
+numpy's own loops pick them at run time from the processor (AVX-512 or not) or from the environment
+variables below, and a kernel rounds differently in the last bits, which a closed loop carries into every
+later digit (results/README.md: re-running a result exactly).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _git(*args: str) -> str | None:
