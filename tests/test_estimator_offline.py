@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 from click.testing import CliRunner
+import pytest
 
 from services.cli import main
 from services.estimator.core import predict_feature_velocities
@@ -40,6 +41,7 @@ def test_rollouts_are_exact_for_the_true_field_and_start_within_runs():
     np.testing.assert_allclose(still, moved)
 
 
+@pytest.mark.slow
 def test_offline_eval_writes_plots_and_tables(tmp_path):
     field = JacobianField("2d", seed=4)
     single = save_samples(tmp_path / "single-2d.npz", synthetic_trajectory("2d", 100, field, seed=2, episodes=4))
@@ -63,5 +65,6 @@ def test_offline_eval_writes_plots_and_tables(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert [row["train_samples"] for row in results["samples"]["rows"]] == [50, 300]
     assert results["representation"]["folds"] == 2
+    assert results["made_with"]["packages"]["torch"].startswith("2.13.0")  # what it was made with
     assert all(results["samples"]["rows"][0][k]["mean_m"] > 0 for k in ("rbfn", "mlp", "bilstm"))
     assert "| relative state input |" in (out / "representation.md").read_text()

@@ -126,6 +126,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
     `on_case(method, object, case)` as each case of a run ends (--sequence: as each object's sequence ends),
     `on_run(method, object, summary)` as a run ends or is found done."""
     from services.experiment.runner import run_cases, run_sequences
+    from services.provenance import made_with
     from services.robot_io.goals import load_goals, make_goals
     from services.robot_io.parallel import WorkerPool
 
@@ -170,7 +171,8 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                 on_run(method, objects[k].name, runs[method, k])
     summary = {"task": cfg.task, "source": cfg.source, "objects": len(objects), "goals_per_object": cfg.goals_per_object,
                "seed": cfg.seed, "physics": cfg.physics, "sequence": cfg.sequence, "command": command, "config": cfg.model_dump(),
-               "methods": {m: method_figures([runs[m, k] for k in range(len(objects))]) for m in cfg.methods}}
+               "methods": {m: method_figures([runs[m, k] for k in range(len(objects))]) for m in cfg.methods},
+               "made_with": made_with()}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "table.md").write_text(sweep_table(summary))
     plot_sweep(summary, out / "success.png")
