@@ -19,8 +19,10 @@
 #                   that needs `cap_add: [SYS_NICE]` and `ulimits: {rtprio: 99}` on those services
 #   DLO_CAMERAS     1 | 2 (3d, vision: front and side views)
 #
-#   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): every service then loads
-#                   DLO_CREDENTIALS/<DLO_ROLE>/zenoh.json5 (TLS, its role's password) and is a client of the router
+#   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): each service's container
+#                   mounts only its own role's folder, DLO_CREDENTIALS/<role>/, at /run/dlo/credentials/<role>
+#                   and loads the zenoh.json5 there (TLS, its role's password): a client of the router. Locally
+#                   `dlo up` shows each process its own folder alone in the same way (services/launcher/isolation.py)
 #   DLO_INSECURE    1: let the router listen off loopback without TLS and authentication
 #   DLO_PUBLISH     host address Docker publishes the router's port on (default 127.0.0.1, this host only)
 #
@@ -39,7 +41,6 @@ name: dlo
 x-dlo-env: &dlo-env
   DLO_CONNECT: ${DLO_CONNECT:-tcp/router:7447}
   DLO_RIG: ${DLO_RIG:-sim}
-  DLO_CREDENTIALS: ${DLO_CREDENTIALS:-}
   DLO_REALTIME: ${DLO_REALTIME:-}
 
 x-dlo-image: &dlo-image
@@ -47,14 +48,14 @@ x-dlo-image: &dlo-image
   build:
     context: ..
     dockerfile: deploy/Dockerfile
-  volumes: ["${DLO_CREDENTIALS:-/dev/null}:${DLO_CREDENTIALS:-/dev/null}:ro"]
   stop_grace_period: 5s
 
 services:
   router:
     <<: *dlo-image
     command: ["dlo", "router", "--listen", "${DLO_LISTEN:-tcp/0.0.0.0:7447}"]
-    environment: {<<: *dlo-env, DLO_ROLE: router, DLO_INSECURE: "${DLO_INSECURE:-}"}
+    environment: {<<: *dlo-env, DLO_ROLE: router, DLO_CREDENTIALS: "${DLO_CREDENTIALS:+/run/dlo/credentials/router}", DLO_INSECURE: "${DLO_INSECURE:-}"}
+    volumes: ["${DLO_CREDENTIALS:-./no-credentials}/router:/run/dlo/credentials/router:ro"]  # its own folder alone
     ports: ["${DLO_PUBLISH:-127.0.0.1}:7447:7447"]
     restart: on-failure:3
     # every service reconnects by itself within about 0.5 s of the router's return; peers keep talking meanwhile
@@ -62,9 +63,9 @@ services:
 
   recorder:
     <<: *dlo-image
-    environment: {<<: *dlo-env, DLO_ROLE: recorder}
+    environment: {<<: *dlo-env, DLO_ROLE: recorder, DLO_CREDENTIALS: "${DLO_CREDENTIALS:+/run/dlo/credentials/recorder}"}
     command: ["dlo", "record", "--out", "${DLO_RECORD_DIR:-/data/recordings}"]
-    volumes: ["../recordings:/data/recordings", "${DLO_CREDENTIALS:-/dev/null}:${DLO_CREDENTIALS:-/dev/null}:ro"]
+    volumes: ["../recordings:/data/recordings", "${DLO_CREDENTIALS:-./no-credentials}/recorder:/run/dlo/credentials/recorder:ro"]
     depends_on: [router]
     restart: on-failure:3
     stop_grace_period: 10s
@@ -72,7 +73,8 @@ services:
 
   robot_io:
     <<: *dlo-image
-    environment: {<<: *dlo-env, DLO_ROLE: robot_io}
+    environment: {<<: *dlo-env, DLO_ROLE: robot_io, DLO_CREDENTIALS: "${DLO_CREDENTIALS:+/run/dlo/credentials/robot_io}"}
+    volumes: ["${DLO_CREDENTIALS:-./no-credentials}/robot_io:/run/dlo/credentials/robot_io:ro"]  # its own folder alone
     command: ["dlo", "robot-io", "--backend", "twin", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
               "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}", "--cameras", "${DLO_CAMERAS:-1}"]
     depends_on: [router, recorder]
@@ -83,7 +85,8 @@ services:
   # step, valid or not: the controller waits for the features of the step it is at.
   vision:
     <<: *dlo-image
-    environment: {<<: *dlo-env, DLO_ROLE: vision}
+    environment: {<<: *dlo-env, DLO_ROLE: vision, DLO_CREDENTIALS: "${DLO_CREDENTIALS:+/run/dlo/credentials/vision}"}
+    volumes: ["${DLO_CREDENTIALS:-./no-credentials}/vision:/run/dlo/credentials/vision:ro"]  # its own folder alone
     command: ["dlo", "vision", "--source", "bus", "--task", "${DLO_TASK:-2d}", "--cameras", "${DLO_CAMERAS:-1}"]
     profiles: [vision]
     depends_on: [router, recorder]
@@ -92,7 +95,8 @@ services:
 
   estimator:
     <<: *dlo-image
-    environment: {<<: *dlo-env, DLO_ROLE: estimator}
+    environment: {<<: *dlo-env, DLO_ROLE: estimator, DLO_CREDENTIALS: "${DLO_CREDENTIALS:+/run/dlo/credentials/estimator}"}
+    volumes: ["${DLO_CREDENTIALS:-./no-credentials}/estimator:/run/dlo/credentials/estimator:ro"]  # its own folder alone
     command: ["dlo", "estimator", "--task", "${DLO_TASK:-2d}", "--state-file", "${DLO_RUN_DIR:-/data/state}/estimator-${DLO_TASK:-2d}.npz"]
     depends_on: [router, recorder]
     restart: on-failure:3
@@ -100,7 +104,8 @@ services:
 
   controller:
     <<: *dlo-image
-    environment: {<<: *dlo-env, DLO_ROLE: controller}
+    environment: {<<: *dlo-env, DLO_ROLE: controller, DLO_CREDENTIALS: "${DLO_CREDENTIALS:+/run/dlo/credentials/controller}"}
+    volumes: ["${DLO_CREDENTIALS:-./no-credentials}/controller:/run/dlo/credentials/controller:ro"]  # its own folder alone
     command: ["dlo", "controller", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
               "--dlo", "${DLO_DLO:-test}", "--features", "${DLO_FEATURES:-twin}"]
     depends_on: [router, recorder, robot_io, estimator]

@@ -28,12 +28,18 @@ class SecureBus:
         return json.loads(self.file(role).read_text())
 
 
-@contextlib.contextmanager
-def secure_router(credentials: Path):
-    """`dlo router` with a fresh stack's credentials on TLS at a free loopback port."""
-    port = free_port()
-    endpoint = f"tls/127.0.0.1:{port}"
+def fresh_credentials(credentials: Path) -> str:
+    """A fresh stack's credentials for TLS at a free loopback port; the endpoint."""
+    endpoint = f"tls/127.0.0.1:{free_port()}"
     make_credentials(credentials, endpoint, ["127.0.0.1", "localhost"])
+    return endpoint
+
+
+@contextlib.contextmanager
+def secure_router(credentials: Path, endpoint: str | None = None):
+    """`dlo router` on TLS at a free loopback port, with a fresh stack's credentials (or those made for `endpoint`)."""
+    endpoint = endpoint or fresh_credentials(credentials)
+    port = int(endpoint.rsplit(":", 1)[1])
     proc = dlo_process("router", "--bus-config", str(role_config_file(credentials, "router")), "--listen", endpoint,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -4,6 +4,7 @@ nobody without credentials gets in, and only the controller moves the robot (rob
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import stat
 import subprocess
@@ -18,9 +19,10 @@ from conftest import ROOT, dlo_process, stop_process, wait_until
 from schemas import keys
 from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotRequest, VelocityCommand
 from schemas.tasks import task_spec
-from secure_bus import flush, open_raw, secure_router
+from secure_bus import flush, fresh_credentials, open_raw, secure_router
 from services.bus import Bus, BusConfig
 from services.bus.acl import ROLES
+from services.bus.config import ca_dir_of
 from services.bus.exposure import exposure_refusal
 from services.robot_io.service import ServiceConfig, serve
 from services.robot_io.ur5.backend import UR5Robot
@@ -149,13 +151,33 @@ def test_the_credentials_files_are_private_and_complete(stack):
         mode = stat.S_IMODE(os.stat(sec.file(role)).st_mode)
         assert mode == 0o600, (role, oct(mode))
         zenoh.Config.from_file(str(sec.file(role)))  # a complete configuration Zenoh loads
-    for secret in ("router/router.key", "router/passwords.txt", "ca/ca.key"):
-        assert stat.S_IMODE(os.stat(sec.credentials / secret).st_mode) == 0o600
+    for secret in (sec.credentials / "router/router.key", sec.credentials / "router/passwords.txt",
+                   ca_dir_of(sec.credentials) / "ca.key"):
+        assert stat.S_IMODE(os.stat(secret).st_mode) == 0o600
+    assert not (sec.credentials / "ca").exists()  # the CA is not beside the roles' folders
+    for folder in (sec.credentials, *(sec.credentials / r for r in (*ROLES, "router")), ca_dir_of(sec.credentials)):
+        assert stat.S_IMODE(os.stat(folder).st_mode) == 0o700, folder
     for role in ROLES:
         cfg = BusConfig.from_file(sec.file(role))
         assert cfg.mode == "client" and cfg.connect == [sec.endpoint]
     with pytest.raises(ValueError, match="client mode"):
         BusConfig.from_file(sec.file("viewer"), mode="peer")
+
+
+def test_a_revoked_user_and_a_rotated_password_are_refused_once_the_router_restarts(tmp_path):
+    credentials = tmp_path / "credentials"
+    endpoint = fresh_credentials(credentials)
+    old_operator = json.loads((credentials / "operator" / "zenoh.json5").read_text())
+    old_viewer = json.loads((credentials / "viewer" / "zenoh.json5").read_text())  # a copy kept by whoever had it
+    for args in (("revoke", "viewer"), ("rotate", "operator")):
+        done = subprocess.run([sys.executable, "-m", "services.cli", "credentials", args[0], "--dir", str(credentials),
+                               args[1]], cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert "password" not in done.stdout.lower().replace("new password for", "")
+    assert not (credentials / "viewer").exists()
+    with secure_router(credentials, endpoint) as sec:
+        assert refused(old_viewer) and refused(old_operator)
+        assert not refused(sec.config("operator")) and not refused(sec.config("controller"))
 
 
 def test_secure_by_default_off_loopback():

@@ -8,9 +8,12 @@ import os
 import subprocess
 import sys
 
+import yaml
+
 from conftest import ROOT, free_port
 from services.bus.acl import ROLES
-from services.launcher.compose import DEFAULT_COMPOSE, load_plan
+from services.bus.config import ca_dir_of
+from services.launcher.compose import DEFAULT_COMPOSE, interpolate, load_plan
 from services.launcher.stack import security_variables
 
 
@@ -23,8 +26,8 @@ def dlo(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 def secrets_of(credentials) -> list[bytes]:
     passwords = [json.loads((credentials / r / "zenoh.json5").read_text())["transport"]["auth"]["usrpwd"]["password"]
                  for r in ROLES]
-    keys = [(credentials / f).read_text().split("-----")[2].strip().splitlines()[0]
-            for f in ("ca/ca.key", "router/router.key")]
+    keys = [f.read_text().split("-----")[2].strip().splitlines()[0]
+            for f in (ca_dir_of(credentials) / "ca.key", credentials / "router" / "router.key")]
     return [s.encode() for s in passwords + keys]
 
 
@@ -42,13 +45,16 @@ def test_a_secure_stack_comes_up_with_clients_only_and_keeps_its_secrets(tmp_pat
         for name, text in logs.items():
             mode = "router" if name == "router" else "client"
             assert f"({mode}, {endpoint})" in text, (name, text[-2000:])
+            if "isolation: unavailable" not in text:  # a kernel without unprivileged user namespaces
+                assert f"only {credentials / name} is visible here" in text, (name, text[-2000:])
         again = dlo("up", "--secure", "--task", "2d", *common)
         assert again.returncode == 1 and "already up" in again.stderr  # and the credentials stay as they were
     finally:
         down = dlo("down", *common)
     assert down.returncode == 0, down.stdout + down.stderr
     secrets = secrets_of(credentials)
-    outside = [p for p in tmp_path.rglob("*") if p.is_file() and credentials not in p.parents]
+    kept = (credentials, ca_dir_of(credentials))
+    outside = [p for p in tmp_path.rglob("*") if p.is_file() and not any(k in p.parents for k in kept)]
     assert any(p.suffix == ".mcap" for p in outside) and (run_dir / "state.json") in outside
     for path in outside:
         data = path.read_bytes()
@@ -72,7 +78,14 @@ def test_the_compose_file_gives_each_service_its_role_and_passes_the_stack_setti
     assert {name: p.environment["DLO_ROLE"] for name, p in plans.items()} == {
         "router": "router", "recorder": "recorder", "robot_io": "robot_io", "vision": "vision",
         "estimator": "estimator", "controller": "controller"}
-    assert all(p.environment["DLO_CREDENTIALS"] == "/srv/creds" for p in plans.values())
+    services = yaml.safe_load(DEFAULT_COMPOSE.read_text())["services"]
+    for name, p in plans.items():  # each container: its own role's folder alone, and the path to it
+        own = f"/run/dlo/credentials/{name}"
+        assert p.environment["DLO_CREDENTIALS"] == own
+        mounts = [interpolate(v, env) for v in services[name].get("volumes", [])]
+        assert [m for m in mounts if "creds" in m] == [f"/srv/creds/{name}:{own}:ro"], (name, mounts)
+    plain = load_plan(DEFAULT_COMPOSE, {})
+    assert all(p.environment["DLO_CREDENTIALS"] == "" for p in plain)
     assert plans["router"].environment["DLO_INSECURE"] == "1"
     assert security_variables("tcp/10.0.0.5:7447", tmp_path, secure=False, insecure=True) == {"insecure": "1"}
     assert security_variables("tcp/127.0.0.1:7447", tmp_path, secure=False, insecure=False) == {}

@@ -21,11 +21,22 @@ def role_config_file(credentials: Path, role: str) -> Path:
     return Path(credentials) / role / SECURE_CONFIG_NAME
 
 
+def ca_dir_of(credentials: Path) -> Path:
+    """Where the CA of a credentials folder is kept: DIR-ca, beside DIR (never inside what a service is shown)."""
+    credentials = Path(credentials)
+    return credentials.with_name(credentials.name + "-ca")
+
+
+FILE_SETTINGS = ("transport/link/tls/listen_certificate", "transport/link/tls/listen_private_key",
+                 "transport/auth/usrpwd/dictionary_file")
+"""Settings of a Zenoh file that name files: relative ones are relative to the file's own folder."""
+
+
 def stack_role_file() -> Path | None:
-    """In a secure stack the launcher sets DLO_CREDENTIALS (the folder) and DLO_ROLE (this process's role):
-    the role's configuration file then; None outside one."""
-    credentials, role = os.environ.get("DLO_CREDENTIALS"), os.environ.get("DLO_ROLE")
-    return role_config_file(Path(credentials), role) if credentials and role else None
+    """In a secure stack the launcher (or the compose file) sets DLO_CREDENTIALS to this process's own role folder,
+    which holds its zenoh.json5: that file then; None outside one."""
+    credentials = os.environ.get("DLO_CREDENTIALS")
+    return Path(credentials) / SECURE_CONFIG_NAME if credentials else None
 
 
 def connect_from_env() -> str:
@@ -59,6 +70,10 @@ class BusConfig(BaseModel):
     def zenoh_config(self) -> zenoh.Config:
         if self.zenoh_file is not None:
             cfg = zenoh.Config.from_file(str(self.zenoh_file))
+            for setting in FILE_SETTINGS:
+                named = json.loads(cfg.get_json(setting))
+                if isinstance(named, str) and not Path(named).is_absolute():
+                    cfg.insert_json5(setting, json.dumps(str(Path(self.zenoh_file).resolve().parent / named)))
             for path, value in (("connect/endpoints", self.connect if self.mode != "router" else None),
                                 ("listen/endpoints", self.listen or None)):
                 if value:

@@ -1,19 +1,22 @@
 """The credentials of a secure stack: a CA, the router's TLS certificate, a random password per role, and one
 complete Zenoh configuration per role (what `zenoh.Config.from_file` and every `--bus-config` take).
 
-    DIR/ca/ca.crt, ca.key                  the stack's own certificate authority
     DIR/router/zenoh.json5                 the router: TLS listener, user/password dictionary, access control
-    DIR/router/router.crt, router.key, passwords.txt
+    DIR/router/router.crt, router.key, passwords.txt     (its paths are relative to its folder)
     DIR/<role>/zenoh.json5                 a client of the router: endpoint, the CA (inline), user and password
+    DIR-ca/ca.crt, ca.key                  the stack's own certificate authority, beside DIR, not in it
 
-Made once (`ensure_credentials`) and kept: a second `dlo up --secure` reuses them, so an operator's copy of
-their file stays valid. Private keys, passwords and the files holding them are mode 0600; nothing here logs
-them.
+Each folder is all that its process needs: `dlo up` shows each service its own folder only, the compose file mounts
+it alone, and the CA key (needed only to issue a router certificate) is never in DIR. Made once
+(`ensure_credentials`) and kept: a second `dlo up --secure` reuses them, so an operator's copy of their file stays
+valid; `rotate` gives a role a new password, `revoke` removes it (the router reads its dictionary when it starts).
+Private keys, passwords and the files holding them are mode 0600, folders 0700; nothing here logs them.
 """
 
 from __future__ import annotations
 
 import base64
+import contextlib
 import datetime as dt
 import ipaddress
 import json
@@ -27,14 +30,16 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
 from services.bus.acl import ROLES, access_control
-from services.bus.config import role_config_file as role_config
+from services.bus.config import ca_dir_of, role_config_file as role_config
 
+PASSWORDS = "passwords.txt"
 CERT_DAYS = 3650
 """Validity of the CA and the router certificate, days: the stack's own CA, replaced by deleting the folder."""
 
 
 def _write(path: Path, data: bytes | str, private: bool) -> None:
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    os.chmod(path.parent, 0o700)
     if isinstance(data, str):
         data = data.encode()
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600 if private else 0o644)
@@ -70,16 +75,16 @@ def _pem(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
 
-def router_config(directory: Path, endpoint: str) -> dict:
-    d = Path(directory).resolve() / "router"
+def router_config(endpoint: str) -> dict:
+    """The router's configuration; its files are named relative to its own folder (BusConfig resolves them)."""
     return {
         "mode": "router",
         "listen": {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
-            "link": {"tls": {"listen_certificate": str(d / "router.crt"), "listen_private_key": str(d / "router.key")},
+            "link": {"tls": {"listen_certificate": "router.crt", "listen_private_key": "router.key"},
                      "tx": {"lease": 1000}},
-            "auth": {"usrpwd": {"dictionary_file": str(d / "passwords.txt")}},
+            "auth": {"usrpwd": {"dictionary_file": PASSWORDS}},
         },
         "access_control": access_control(),
     }
@@ -99,22 +104,64 @@ def client_config(endpoint: str, ca_pem: bytes, user: str, password: str) -> dic
 
 
 def make_credentials(directory: Path, endpoint: str, hosts: list[str]) -> None:
-    """Write a fresh CA, router certificate (valid for `hosts`, names or IP addresses), passwords and configs."""
+    """Write a fresh CA (in DIR-ca), router certificate (valid for `hosts`, names or IP addresses), passwords and
+    configs."""
     directory = Path(directory)
+    ca_dir = ca_dir_of(directory)
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca = _certificate("dlo stack CA", ca_key, None, ca_key, True, [])
     router_key = ec.generate_private_key(ec.SECP256R1())
     router = _certificate("router", router_key, ca.subject, ca_key, False, hosts)
-    _write(directory / "ca" / "ca.crt", _pem(ca), private=False)
-    _write(directory / "ca" / "ca.key", _key_pem(ca_key), private=True)
+    _write(ca_dir / "ca.crt", _pem(ca), private=False)
+    _write(ca_dir / "ca.key", _key_pem(ca_key), private=True)
     _write(directory / "router" / "router.crt", _pem(router) + _pem(ca), private=False)
     _write(directory / "router" / "router.key", _key_pem(router_key), private=True)
-    passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
-    _write(directory / "router" / "passwords.txt", "".join(f"{r}:{p}\n" for r, p in passwords.items()), private=True)
-    _write(role_config(directory, "router"), json.dumps(router_config(directory, endpoint), indent=2), private=True)
-    for role, password in passwords.items():
-        text = json.dumps(client_config(endpoint, _pem(ca), role, password), indent=2)
-        _write(role_config(directory, role), text, private=True)
+    _write(role_config(directory, "router"), json.dumps(router_config(endpoint), indent=2), private=True)
+    os.chmod(directory, 0o700)
+    _write_passwords(directory, {})
+    for role in ROLES:
+        issue(directory, role)
+
+
+def _passwords(directory: Path) -> dict[str, str]:
+    path = Path(directory) / "router" / PASSWORDS
+    lines = path.read_text().splitlines() if path.exists() else []
+    return dict(line.split(":", 1) for line in lines if ":" in line)
+
+
+def _write_passwords(directory: Path, passwords: dict[str, str]) -> None:
+    _write(Path(directory) / "router" / PASSWORDS, "".join(f"{u}:{p}\n" for u, p in passwords.items()), private=True)
+
+
+def issue(directory: Path, user: str) -> Path:
+    """A new password for `user` (a role): its zenoh.json5 rewritten, the router's dictionary updated (the old
+    password stops working when the router next starts); the file's path."""
+    directory = Path(directory)
+    router = json.loads(role_config(directory, "router").read_text())
+    ca_pem = (ca_dir_of(directory) / "ca.crt").read_bytes()
+    password = secrets.token_urlsafe(24)
+    passwords = _passwords(directory)
+    passwords[user] = password
+    _write_passwords(directory, passwords)
+    path = role_config(directory, user)
+    _write(path, json.dumps(client_config(router["listen"]["endpoints"][0], ca_pem, user, password), indent=2),
+           private=True)
+    return path
+
+
+def revoke(directory: Path, user: str) -> bool:
+    """Remove `user` from the router's dictionary and delete its file (refused when the router next starts);
+    False when there was no such user."""
+    directory = Path(directory)
+    passwords = _passwords(directory)
+    if passwords.pop(user, None) is None:
+        return False
+    _write_passwords(directory, passwords)
+    path = role_config(directory, user)
+    path.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        path.parent.rmdir()
+    return True
 
 
 def ensure_credentials(directory: Path, endpoint: str, hosts: list[str]) -> bool:

@@ -1,4 +1,5 @@
-"""`dlo credentials make`: a secure stack's credentials made ahead (for Docker Compose; `dlo up --secure` makes its own)."""
+"""`dlo credentials`: a secure stack's credentials made ahead (for Docker Compose; `dlo up --secure` makes its own),
+a role's password rotated, a user revoked."""
 
 from __future__ import annotations
 
@@ -6,18 +7,26 @@ from pathlib import Path
 
 import click
 
-from services.bus.credentials import ensure_credentials
+from services.bus.config import ca_dir_of, role_config_file
+from services.bus.credentials import ensure_credentials, issue, revoke as revoke_user
 from services.bus.exposure import host_of
+
+dir_option = click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path), required=True,
+                          help="The credentials folder (its CA is kept beside it, in DIR-ca).")
 
 
 @click.group()
 def credentials():
-    """The CA, TLS certificate, passwords and per-role Zenoh configurations of a secure stack."""
+    """The CA, TLS certificate, passwords and per-role Zenoh configurations of a secure stack.
+
+    Each role's folder (DIR/<role>/) is all its process needs: give each service its own folder alone (the compose
+    file mounts it so; `dlo up --secure` shows each process only its own). The CA key stays in DIR-ca, which no
+    service needs. The router reads the passwords when it starts: after rotate or revoke, restart it.
+    """
 
 
 @credentials.command()
-@click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Folder to make them in (kept if it has them already).")
+@dir_option
 @click.option("--connect", required=True, help="The router's endpoint, as clients reach it: tls/HOST:PORT.")
 @click.option("--host", "hosts", multiple=True, help="Further names or addresses the router is reached by (repeat).")
 def make(directory: Path, connect: str, hosts: tuple[str, ...]):
@@ -32,4 +41,38 @@ def make(directory: Path, connect: str, hosts: tuple[str, ...]):
         made = ensure_credentials(directory, connect, sorted({host_of(connect), *hosts, "localhost", "127.0.0.1"}))
     except ValueError as e:
         raise click.ClickException(str(e)) from None
-    click.echo(f"{'made' if made else 'kept the'} credentials in {directory}: <role>/zenoh.json5 for each role")
+    click.echo(f"{'made' if made else 'kept the'} credentials in {directory}: <role>/zenoh.json5 for each role; "
+               f"the CA in {ca_dir_of(directory)}")
+
+
+def _has_router(directory: Path) -> None:
+    if not role_config_file(directory, "router").exists():
+        raise click.ClickException(f"no credentials in {directory} (dlo credentials make)")
+
+
+@credentials.command()
+@dir_option
+@click.argument("role")
+def rotate(directory: Path, role: str):
+    """Give ROLE a new password (its zenoh.json5 is rewritten; the old one works until the router restarts).
+
+    \b
+    Example:  dlo credentials rotate --dir /srv/dlo/credentials vision
+    """
+    _has_router(directory)
+    click.echo(f"new password for {role}: {issue(directory, role)} (restart the router for it to take effect)")
+
+
+@credentials.command()
+@dir_option
+@click.argument("name")
+def revoke(directory: Path, name: str):
+    """Remove NAME (a role) from the router's passwords and delete its file: refused once the router restarts.
+
+    \b
+    Example:  dlo credentials revoke --dir /srv/dlo/credentials viewer
+    """
+    _has_router(directory)
+    if not revoke_user(directory, name):
+        raise click.ClickException(f"no user {name!r} in {directory}")
+    click.echo(f"revoked {name} (restart the router for it to take effect)")

@@ -3,7 +3,7 @@
 Only what a local process needs is read: `command`, `environment`, `depends_on`, `stop_grace_period`,
 `profiles` and the `x-dlo` block (readiness and failure policy). Variables are interpolated as Docker
 Compose does: `${NAME}`, `${NAME:-default}` (default when unset or empty), `${NAME-default}` (when unset),
-`$$` for `$`. Profiles too: a service with `profiles` runs only when one of them is active, and the active
+`${NAME:+other}` (other when set and not empty), `${NAME+other}` (when set), `$$` for `$`. Profiles too: a service with `profiles` runs only when one of them is active, and the active
 ones are COMPOSE_PROFILES of `env` (comma-separated, `*` for all), as `docker compose --profile P` does.
 """
 
@@ -17,7 +17,7 @@ import yaml
 from pydantic import BaseModel, Field
 
 DEFAULT_COMPOSE = Path(__file__).resolve().parents[2] / "deploy" / "compose.yaml"
-_VAR = re.compile(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?-)([^}]*))?\}|\$([A-Za-z_][A-Za-z0-9_]*)")
+_VAR = re.compile(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?[-+])([^}]*))?\}|\$([A-Za-z_][A-Za-z0-9_]*)")
 
 
 def interpolate(text: str, env: Mapping[str, str]) -> str:
@@ -31,6 +31,10 @@ def interpolate(text: str, env: Mapping[str, str]) -> str:
             return default
         if op == "-" and value is None:
             return default
+        if op == ":+":
+            return default if value else ""
+        if op == "+":
+            return default if value is not None else ""
         return value or ""
 
     return _VAR.sub(sub, text)

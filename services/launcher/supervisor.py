@@ -29,7 +29,7 @@ import zenoh
 from pydantic import BaseModel, Field
 
 from schemas.keys import CONTROLLER_STATUS, GOAL_OUTCOME, alive_key
-from services.bus.config import BusConfig, role_config_file
+from services.bus.config import BusConfig, ca_dir_of, role_config_file
 from services.bus.typed import Bus, Latest
 from services.launcher.compose import ServicePlan, load_plan
 from services.realtime import LOOP_ROLES, keep_off_loop_cores
@@ -155,13 +155,29 @@ class Supervisor:
 
     # -- one service -----------------------------------------------------------------------------------------
 
-    def _start(self, r: Running) -> None:
+    def _command_and_env(self, r: Running) -> tuple[list[str], dict[str, str]]:
+        """What runs and with which environment. In a secure stack DLO_CREDENTIALS names the service's own role
+        folder, and the service runs where the other roles' folders and the CA are not there (isolation.py)."""
         env = {**os.environ, **r.plan.environment, "DLO_CONNECT": self.plan.endpoint, "DLO_RIG": self.plan.rig,
                "PYTHONUNBUFFERED": "1"}
+        command = local_command(r.plan.command)
+        credentials = self.plan.variables.get("DLO_CREDENTIALS")
+        if not credentials:
+            env.pop("DLO_CREDENTIALS", None)
+            return command, env
+        role = r.plan.environment.get("DLO_ROLE")
+        own = Path(credentials) / role if role else None
+        env["DLO_CREDENTIALS"] = str(own) if own else ""
+        hide = [f"--hide={p}" for p in (credentials, ca_dir_of(Path(credentials)))]
+        keep = [f"--keep={own}"] if own else []
+        return [sys.executable, "-m", "services.launcher.isolation", *hide, *keep, "--", *command], env
+
+    def _start(self, r: Running) -> None:
+        command, env = self._command_and_env(r)
         with open(r.log_path, "ab") as out:
             out.write(f"\n--- {time.strftime('%H:%M:%S')} starting: {' '.join(r.plan.command)}\n".encode())
             out.flush()
-            r.process = subprocess.Popen(local_command(r.plan.command), stdin=subprocess.DEVNULL, stdout=out,
+            r.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=out,
                                          stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
         if env.get("DLO_REALTIME") and r.plan.name not in LOOP_ROLES:
             keep_off_loop_cores(r.process.pid)
