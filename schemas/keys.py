@@ -20,35 +20,56 @@ class Key:
     realtime: bool = False
     """Real-time topics drop under congestion rather than block their publisher: a slow subscriber never
     stalls a control loop (the recorder recovers what it missed from the publisher's history)."""
+    writers: tuple[str, ...] = ()
+    """The roles that put it (a queryable: that serve it); on a secure bus nobody else may."""
+    askers: tuple[str, ...] = ()
+    """A queryable: the roles that may query it."""
 
     def on(self, rig: str = DEFAULT_RIG) -> str:
         return f"dlo/{rig}/{self.suffix}"
 
 
 FEATURES_TWIN = Key("features/twin", m.FeaturePositions, "twin's ground-truth feature positions, 10 Hz or per step",
-                    realtime=True)
+                    realtime=True, writers=("robot_io",))
 FEATURES_VISION = Key("features/vision", m.FeaturePositions, "feature positions detected in camera frames",
-                      realtime=True)
-ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step", realtime=True)
-ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io", realtime=True)
-GOAL = Key("goal", m.GoalShape, "operator puts a goal shape here")
-GOAL_CANCEL = Key("goal/cancel", m.GoalCancel, "operator cancels the running goal")
-GOAL_RESPONSE = Key("goal/response", m.GoalResponse, "controller accepts or rejects each goal")
-GOAL_OUTCOME = Key("goal/outcome", m.GoalOutcome, "controller reports how a goal ended")
-CONTROLLER_STATUS = Key("controller/status", m.ControllerStatus, "controller phase and task error, every tick")
-JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian request, JacobianReply back", reply=m.JacobianReply)
-JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served")
-JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent")
-CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with intrinsics and pose", realtime=True)
-ROBOT_FAULT = Key("robot/fault", m.RobotFault, "robot_io latched a fault (stopped until cleared), or cleared it")
+                      realtime=True, writers=("vision",))
+ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step", realtime=True,
+                  writers=("robot_io",))
+ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io", realtime=True,
+                    writers=("controller",))
+GOAL = Key("goal", m.GoalShape, "operator puts a goal shape here", writers=("operator",))
+GOAL_CANCEL = Key("goal/cancel", m.GoalCancel, "operator cancels the running goal", writers=("operator",))
+GOAL_RESPONSE = Key("goal/response", m.GoalResponse, "controller accepts or rejects each goal", writers=("controller",))
+GOAL_OUTCOME = Key("goal/outcome", m.GoalOutcome, "controller reports how a goal ended (the supervisor: a goal a "
+                   "service's exit ended)", writers=("controller", "supervisor"))
+CONTROLLER_STATUS = Key("controller/status", m.ControllerStatus, "controller phase and task error, every tick",
+                        writers=("controller",))
+JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian request, JacobianReply back", reply=m.JacobianReply,
+               writers=("estimator",), askers=("controller",))
+JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served",
+                           writers=("estimator",))
+JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent",
+                         writers=("estimator",))
+CAMERA_FRAME = Key("camera/frame", m.CameraFrame, "compressed camera frames with intrinsics and pose", realtime=True,
+                   writers=("robot_io",))
+ROBOT_FAULT = Key("robot/fault", m.RobotFault, "robot_io latched a fault (stopped until cleared), or cleared it",
+                  writers=("robot_io",))
 ROBOT_CLEAR = Key("robot/clear", m.ClearFault, "queryable: operator clears a latched fault, RobotFault back",
-                  reply=m.RobotFault)
-ROBOT_HOME = Key("robot/home", m.RobotRequest, "operator: drive the ends to the rig's home pose at bounded speed")
-ROBOT_RESET = Key("robot/reset", m.RobotRequest, "operator: put the twin's object back to its straight start (a real rig refuses)")
-ROBOT_RESPONSE = Key("robot/response", m.RobotResponse, "robot_io answers each home or reset request")
-HEALTH = Key("health/*", m.ServiceHealth, "each service's health, on health/<service>")
+                  reply=m.RobotFault, writers=("robot_io",), askers=("operator",))
+ROBOT_HOME = Key("robot/home", m.RobotRequest, "operator: drive the ends to the rig's home pose at bounded speed",
+                 writers=("operator",))
+ROBOT_RESET = Key("robot/reset", m.RobotRequest, "operator: put the twin's object back to its straight start (a real rig refuses)",
+                  writers=("operator",))
+ROBOT_RESPONSE = Key("robot/response", m.RobotResponse, "robot_io answers each home or reset request",
+                     writers=("robot_io",))
+HEALTH = Key("health/*", m.ServiceHealth, "each service's health, on health/<service> (only its own)")
 ALIVE = "alive"
-"""Liveliness tokens: dlo/<rig>/alive/<service> exists while the service runs."""
+"""Liveliness tokens: dlo/<rig>/alive/<service> exists while the service runs (only the service holds it)."""
+SERVICES = ("controller", "robot_io", "estimator", "vision", "recorder")
+"""The long-running services: each puts its own health and holds its own liveliness token."""
+CLIENTS = ("operator", "viewer", "supervisor")
+"""The other roles: the operator acts on goals and the robot, the viewer only reads, the supervisor (of `dlo up`)
+reports the outcome of a goal a service's exit ended."""
 
 ALL_KEYS: tuple[Key, ...] = (
     FEATURES_TWIN, FEATURES_VISION, ROBOT_STATE, ROBOT_COMMAND, GOAL, GOAL_CANCEL, GOAL_RESPONSE, GOAL_OUTCOME,

@@ -17,7 +17,7 @@ import zenoh
 import ur5_fake
 from conftest import ROOT, dlo_process, stop_process, wait_until
 from schemas import keys
-from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotRequest, VelocityCommand
+from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotFault, RobotRequest, VelocityCommand
 from schemas.tasks import task_spec
 from secure_bus import flush, fresh_credentials, open_raw, secure_router
 from services.bus import Bus, BusConfig
@@ -297,3 +297,59 @@ def test_only_the_operator_resets_or_homes_the_robot(stack, role):
         operator.put("dlo/sim/robot/reset", RobotRequest(request_id=f"probe-{role}").to_json_bytes())
         assert wait_until(lambda: any(r.request_id == f"probe-{role}" for r in responses), 10)  # robot_io listens
     assert not [r for r in responses if r.request_id == f"by-{role}"]
+
+
+def live_tokens(session: zenoh.Session) -> set[str]:
+    return {str(r.ok.key_expr) for r in session.liveliness().get("dlo/sim/alive/**", timeout=2.0) if r.ok is not None}
+
+
+@pytest.mark.parametrize("role", ["vision", "recorder", "estimator"])
+def test_a_service_holds_only_its_own_liveliness_token(stack, role):
+    sec, _ = stack
+    others = [s for s in ("controller", "robot_io", "estimator", "vision", "recorder") if s != role]
+    with open_raw(sec.config(role)) as intruder, open_raw(sec.config("viewer")) as viewer:
+        before = live_tokens(viewer)
+        tokens = [intruder.liveliness().declare_token(f"dlo/sim/alive/{name}") for name in others]
+        own = intruder.liveliness().declare_token(f"dlo/sim/alive/{role}")
+        flush(intruder)
+        assert wait_until(lambda: f"dlo/sim/alive/{role}" in live_tokens(viewer), 5)  # its own is seen
+        assert live_tokens(viewer) - {f"dlo/sim/alive/{role}"} == before  # the forged ones are not
+        for t in (*tokens, own):
+            t.undeclare()
+
+
+def test_a_service_puts_only_its_own_health_and_the_operator_not_the_controllers_answers(stack):
+    sec, _ = stack
+    seen: list[str] = []
+    with open_raw(sec.config("viewer")) as viewer, open_raw(sec.config("recorder")) as recorder, \
+            open_raw(sec.config("operator")) as operator:
+        viewer.declare_subscriber("dlo/sim/**", lambda s: seen.append(f"{s.key_expr} {s.payload.to_string()}"))
+        flush(viewer)
+        recorder.put("dlo/sim/health/robot_io", '{"service":"robot_io","state":"running","detail":"forged"}')
+        for key in ("goal/outcome", "goal/response"):
+            operator.put(f"dlo/sim/{key}", '{"goal_id":"forged","success":true,"accepted":true,"result":"succeeded"}')
+        flush(recorder)
+        flush(operator)
+        recorder.put("dlo/sim/health/recorder", '{"service":"recorder","state":"running","detail":"probe"}')
+        operator.put("dlo/sim/goal/cancel", '{"goal_id":"probe"}')
+        assert wait_until(lambda: any("probe" in s and "health/recorder" in s for s in seen)
+                          and any("goal/cancel" in s for s in seen), 5)
+    assert not [s for s in seen if "forged" in s], seen
+
+
+def test_a_late_subscriber_gets_the_publishers_history_on_a_secure_bus(stack):
+    """Zenoh's advanced publisher and subscriber keys (…/@adv/…) are granted: history reaches a late joiner."""
+    sec, _ = stack
+    got: list[int] = []
+    with contextlib.ExitStack() as es:
+        publisher = Bus(es.enter_context(zenoh.open(BusConfig.from_file(sec.file("robot_io"), rig="hist").zenoh_config())),
+                        "hist")
+        es.callback(publisher.undeclare_all)
+        pub = publisher.publisher(keys.ROBOT_FAULT)
+        for i in range(5):
+            pub.put(RobotFault(backend="twin", fault=f"f{i}"))
+        late = Bus(es.enter_context(zenoh.open(BusConfig.from_file(sec.file("recorder"), rig="hist").zenoh_config())),
+                   "hist")
+        es.callback(late.undeclare_all)
+        late.subscribe_history("dlo/hist/**", lambda s: got.append(s.payload.to_string()), lambda miss: None)
+        assert wait_until(lambda: len(got) == 5, 10), got

@@ -3,6 +3,7 @@ and what a bus outage lost for good is written as a gap record (key, first and l
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import time
@@ -12,6 +13,7 @@ import pytest
 import zenoh
 
 from conftest import dlo_process, free_port, stop_process, wait_for_port, wait_until
+from secure_bus import secure_router
 from schemas.examples import example
 from schemas.keys import ROBOT_STATE
 from schemas.messages import EndEffectorState
@@ -23,6 +25,24 @@ from services.recorder.records import GAP_PREFIX
 def start_recorder(endpoint: str, out: Path, *extra: str) -> subprocess.Popen:
     return dlo_process("record", "--out", str(out), "--connect", endpoint, *extra,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+@pytest.fixture(params=["plain", "secure"])
+def recorded_bus(request, tmp_path):
+    """(endpoint, the recorder's extra arguments, a bus as robot_io): a plain router, or a secure one where the
+    recorder and the publisher have their own roles (so the advanced pub/sub keys must be granted)."""
+    with contextlib.ExitStack() as stack:
+        if request.param == "plain":
+            endpoint = request.getfixturevalue("router")
+            extra, cfg = (), BusConfig(connect=[endpoint])
+        else:
+            sec = stack.enter_context(secure_router(tmp_path / "credentials"))
+            endpoint = sec.endpoint
+            extra, cfg = ("--bus-config", str(sec.file("recorder"))), BusConfig.from_file(sec.file("robot_io"))
+        session = stack.enter_context(zenoh.open(cfg.zenoh_config()))
+        bus = Bus(session, cfg.rig)
+        stack.callback(bus.undeclare_all)
+        yield endpoint, extra, bus
 
 
 def recorded(out: Path, topic: str) -> list[dict]:
@@ -37,9 +57,10 @@ def publish(pub, seqs, period_s: float = 0.02) -> None:
 
 @pytest.mark.xfail(strict=False, reason="known gap, about one run in ten: the restarted recorder's history misses "
                                        "the publisher's oldest samples (seen: seq 0-16 of 50); see the README's faults")
-def test_a_recorder_killed_and_restarted_records_every_message(router, bus, tmp_path):
+def test_a_recorder_killed_and_restarted_records_every_message(recorded_bus, tmp_path):
+    router, extra, bus = recorded_bus
     out = tmp_path / "rec"
-    first = start_recorder(router, out)
+    first = start_recorder(router, out, *extra)
     try:
         assert bus.wait_alive("recorder", 15.0)
         pub = bus.publisher(ROBOT_STATE)
@@ -47,7 +68,7 @@ def test_a_recorder_killed_and_restarted_records_every_message(router, bus, tmp_
         first.send_signal(signal.SIGKILL)  # its last second of messages was never flushed
         first.wait(10)
         publish(pub, range(20, 40))  # nobody records these now
-        second = start_recorder(router, out)
+        second = start_recorder(router, out, *extra)
         try:
             assert bus.wait_alive("recorder", 15.0)
             publish(pub, range(40, 50))

@@ -1,20 +1,39 @@
 """Who may do what on a secured bus: the roles and the router's access-control list (pure, no I/O).
 
-The router checks what each authenticated client sends it (ingress): a role's rights are the keys it may
-put, query, serve and keep a liveliness token on. Every role may subscribe and receive (egress), except that
-only what the ingress rules let through exists to be received. Keys are patterns over every rig (dlo/*/…).
+The rights come from the one table of keys (schemas/keys.py: who writes each key, serves or asks each
+queryable), not spelled out again. The router checks what each authenticated client sends it (ingress): a role
+may put the keys it writes, serve and query its queryables, put its own health (health/<role>) and hold its own
+liveliness token (alive/<role>). Every role may subscribe and receive (egress), but only what the ingress rules let
+through exists to be received. Keys are patterns over every rig (dlo/*/…).
+
+Zenoh's advanced publisher and subscriber (history, recovery, detection: services/bus/typed.py) talk on
+<key>/@adv/…, which `dlo/**` does not match: a writer of a key also gets its <key>/@adv/pub/** (cache queryable,
+heartbeat, detection token) and may reply on the key itself (the cache answers with the samples); every role may
+query <…>/@adv/** (history and recovery) and hold subscriber-detection tokens under <…>/@adv/sub/**.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from schemas.keys import ALIVE, ALL_KEYS, CLIENTS, SERVICES
 
 READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
                 "liveliness_query", "declare_liveliness_subscriber")
 EVERYTHING = "dlo/**"
-HEALTH = "dlo/*/health/**"
-ALIVE = "dlo/*/alive/**"
+ADVANCED = "dlo/**/@adv/**"
+"""What the advanced publishers and subscribers of every key use; `dlo/**` does not match a chunk starting with @."""
+SUBSCRIBER_DETECTION = "dlo/**/@adv/sub/**"
+
+
+def on_every_rig(suffix: str) -> str:
+    return f"dlo/*/{suffix}"
+
+
+def advanced_of(key: str) -> str:
+    """What the advanced publisher of `key` declares and puts: its cache queryable, heartbeat and token."""
+    return f"{key}/@adv/pub/**"
 
 
 @dataclass(frozen=True)
@@ -25,28 +44,22 @@ class Rights:
     query: tuple[str, ...] = ()
     serve: tuple[str, ...] = ()
     service: bool = True
-    """a long-running service: puts its health and keeps a liveliness token"""
-    reads: tuple[str, ...] = field(default=(EVERYTHING,))
+    """a long-running service: puts its own health and keeps its own liveliness token"""
 
 
-OPERATOR_PUTS = ("dlo/*/goal/**", "dlo/*/robot/home", "dlo/*/robot/reset")
-OPERATOR_QUERIES = ("dlo/*/robot/clear",)
+def rights_of(role: str) -> Rights:
+    """A role's rights, read from the table of keys."""
+    writes = tuple(on_every_rig(k.suffix) for k in ALL_KEYS if role in k.writers)
+    queryables = {on_every_rig(k.suffix) for k in ALL_KEYS if k.reply is not None}
+    return Rights(put=tuple(k for k in writes if k not in queryables),
+                  serve=tuple(k for k in writes if k in queryables),
+                  query=tuple(on_every_rig(k.suffix) for k in ALL_KEYS if role in k.askers),
+                  service=role in SERVICES)
 
-ROLES: dict[str, Rights] = {
-    "controller": Rights(put=("dlo/*/robot/command", "dlo/*/goal/response", "dlo/*/goal/outcome",
-                              "dlo/*/controller/**"),
-                         query=("dlo/*/estimator/jacobian",)),
-    "robot_io": Rights(put=("dlo/*/robot/state", "dlo/*/robot/fault", "dlo/*/robot/response", "dlo/*/features/twin",
-                            "dlo/*/camera/**"),
-                       serve=("dlo/*/robot/clear",)),
-    "estimator": Rights(put=("dlo/*/estimator/log/**",), serve=("dlo/*/estimator/jacobian",)),
-    "vision": Rights(put=("dlo/*/features/vision",)),
-    "recorder": Rights(),
-    "operator": Rights(put=OPERATOR_PUTS, query=OPERATOR_QUERIES, service=False),
-    "viewer": Rights(service=False),
-}
-"""Every role of a secure stack. Only the controller may put robot/command; only the operator may act on goals
-and on the robot (clear, home, reset); the viewer only reads."""
+
+ROLES: dict[str, Rights] = {role: rights_of(role) for role in (*SERVICES, *CLIENTS)}
+"""Every role of a secure stack. Only the controller may put robot/command and answer goals; only the operator
+may put goals and act on the robot (clear, home, reset); the viewer only reads."""
 
 
 def _rule(rule_id: str, messages: tuple[str, ...], flow: str, keys: tuple[str, ...]) -> dict:
@@ -55,13 +68,18 @@ def _rule(rule_id: str, messages: tuple[str, ...], flow: str, keys: tuple[str, .
 
 def role_rules(role: str, rights: Rights) -> list[dict]:
     """The ingress rules of one role (ids prefixed with the role)."""
-    put = rights.put + ((HEALTH,) if rights.service else ())
+    own_health = (on_every_rig(f"health/{role}"),) if rights.service else ()
+    own_token = (on_every_rig(f"{ALIVE}/{role}"),) if rights.service else ()
     wanted = [
-        ("read", READ_MESSAGES, rights.reads),
-        ("put", ("put",), put),
+        ("read", READ_MESSAGES, (EVERYTHING, ADVANCED)),
+        ("history", ("query",), (ADVANCED,)),
+        ("detected", ("liveliness_token",), (SUBSCRIBER_DETECTION,)),
+        ("put", ("put",), rights.put + own_health),
+        ("cache", ("reply",), rights.put),
+        ("advanced", ("put", "liveliness_token", "declare_queryable", "reply"), tuple(map(advanced_of, rights.put))),
         ("query", ("query",), rights.query),
         ("serve", ("declare_queryable", "reply"), rights.serve),
-        ("alive", ("liveliness_token",), (ALIVE,) if rights.service else ()),
+        ("alive", ("liveliness_token",), own_token),
     ]
     return [_rule(f"{role}-{name}", messages, "ingress", keys) for name, messages, keys in wanted if keys]
 
@@ -69,7 +87,7 @@ def role_rules(role: str, rights: Rights) -> list[dict]:
 def access_control(roles: dict[str, Rights] = ROLES) -> dict:
     """The router's `access_control` block: deny by default; each role, authenticated by its user name, gets its
     ingress rules, and every role may receive what the router forwards (egress)."""
-    rules = [_rule("receive", ALL_MESSAGES, "egress", (EVERYTHING,))]
+    rules = [_rule("receive", ALL_MESSAGES, "egress", (EVERYTHING, ADVANCED))]
     subjects, policies = [], []
     for role, rights in roles.items():
         mine = role_rules(role, rights)

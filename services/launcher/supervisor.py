@@ -196,11 +196,11 @@ class Supervisor:
 
     def _open_bus(self) -> Bus:
         """The supervisor's own session (it reconnects by itself after a router restart). In a secure stack it
-        joins as the operator: it reads the controller's status and puts the outcome of a goal a fault ended."""
+        joins as the supervisor: it reads the controller's status and puts the outcome of a goal a fault ended."""
         if self._bus is None:
             credentials = self.plan.variables.get("DLO_CREDENTIALS")
             if credentials:
-                cfg = BusConfig.from_file(role_config_file(Path(credentials), "operator"), connect=[self.plan.endpoint],
+                cfg = BusConfig.from_file(role_config_file(Path(credentials), "supervisor"), connect=[self.plan.endpoint],
                                           rig=self.plan.rig)
             else:
                 cfg = BusConfig(connect=[self.plan.endpoint], rig=self.plan.rig)
