@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Annotated
+from typing import Annotated, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -13,6 +13,11 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 MAX_FEATURES = 64
 MAX_DOF = 24
+MAX_INT64 = 2**63 - 1
+"""The largest sequence number or time in ns a message may carry (what any client's int64 holds)."""
+MAX_JSON_BYTES = 64 * 1024
+"""A message's JSON is at most this long, bytes, unless its class says otherwise (checked before parsing: a
+payload of 10^6 points costs a length comparison, not seconds of the receiving thread)."""
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Quat = Annotated[list[Finite], Field(min_length=4, max_length=4, description="unit quaternion, x y z w")]
 Point = Annotated[list[Finite], Field(min_length=2, max_length=3, description="position in the world frame, m")]
@@ -30,8 +35,9 @@ class Message(BaseModel):
     """
 
     model_config = ConfigDict(extra="forbid")
+    max_json_bytes: ClassVar[int] = MAX_JSON_BYTES
 
-    stamp_ns: int = Field(default_factory=now_ns, ge=0, description="publish time, ns since the Unix epoch")
+    stamp_ns: int = Field(default_factory=now_ns, ge=0, le=MAX_INT64, description="publish time, ns since the Unix epoch")
 
     @classmethod
     def schema_id(cls) -> str:

@@ -20,6 +20,9 @@ class Key:
     realtime: bool = False
     """Real-time topics drop under congestion rather than block their publisher: a slow subscriber never
     stalls a control loop (the recorder recovers what it missed from the publisher's history)."""
+    loop: bool = False
+    """A key of the 10 Hz loop: sent at Zenoh's interactive-high priority, ahead of everything else on every link,
+    so a big payload on another key (a 10 MB goal, a camera frame) never delays it."""
     writers: tuple[str, ...] = ()
     """The roles that put it (a queryable: that serve it); on a secure bus nobody else may."""
     askers: tuple[str, ...] = ()
@@ -30,13 +33,13 @@ class Key:
 
 
 FEATURES_TWIN = Key("features/twin", m.FeaturePositions, "twin's ground-truth feature positions, 10 Hz or per step",
-                    realtime=True, writers=("robot_io",))
+                    realtime=True, loop=True, writers=("robot_io",))
 FEATURES_VISION = Key("features/vision", m.FeaturePositions, "feature positions detected in camera frames",
-                      realtime=True, writers=("vision",))
+                      realtime=True, loop=True, writers=("vision",))
 ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step", realtime=True,
-                  writers=("robot_io",))
+                  loop=True, writers=("robot_io",))
 ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io", realtime=True,
-                    writers=("controller",))
+                    loop=True, writers=("controller",))
 GOAL = Key("goal", m.GoalShape, "operator puts a goal shape here", writers=("operator",))
 GOAL_CANCEL = Key("goal/cancel", m.GoalCancel, "operator cancels the running goal", writers=("operator",))
 GOAL_RESPONSE = Key("goal/response", m.GoalResponse, "controller accepts or rejects each goal", writers=("controller",))
@@ -45,7 +48,7 @@ GOAL_OUTCOME = Key("goal/outcome", m.GoalOutcome, "controller reports how a goal
 CONTROLLER_STATUS = Key("controller/status", m.ControllerStatus, "controller phase and task error, every tick",
                         writers=("controller",))
 JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian request, JacobianReply back", reply=m.JacobianReply,
-               writers=("estimator",), askers=("controller",))
+               loop=True, writers=("estimator",), askers=("controller",))
 JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served",
                            writers=("estimator",))
 JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent",

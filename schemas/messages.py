@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas.base import MAX_DOF, MAX_FEATURES, Finite, Message, Point, Quat, Vec3, same_shape
+from schemas.base import MAX_DOF, MAX_FEATURES, MAX_INT64, Finite, Message, Point, Quat, Vec3, same_shape
 from schemas.tasks import TaskName, task_spec
 
 Positions = Annotated[list[Point], Field(max_length=MAX_FEATURES, description="rows of x, y[, z] in m, world frame")]
@@ -80,11 +80,12 @@ class VelocityCommand(Message):
 
     kind: Literal["dlo.VelocityCommand/v1"] = "dlo.VelocityCommand/v1"
     task: TaskName
-    seq: int = Field(ge=0)
+    seq: int = Field(ge=0, le=MAX_INT64)
     goal_id: str = Field("", max_length=100)
     r_dot: DofVector = Field(description="m/s for linear axes, rad/s for angular axes")
     duration_s: Annotated[float, Field(gt=0, le=1.0)] = Field(0.1, description="how long to apply it, s")
-    computed_ns: int | None = Field(None, ge=0, description="when the controller computed it, ns since the Unix epoch")
+    computed_ns: int | None = Field(None, ge=0, le=MAX_INT64,
+                                    description="when the controller computed it, ns since the Unix epoch")
     state_seq: int | None = Field(None, ge=0, description="seq of the EndEffectorState it was computed from (None: "
                                                           "a stop, computed from nothing)")
     features_seq: int | None = Field(None, ge=0, description="seq of the FeaturePositions it was computed from")
@@ -262,6 +263,8 @@ class ControllerStatus(Message):
 class CameraFrame(Message):
     """One compressed camera image, with what is needed to back-project it."""
 
+    max_json_bytes: ClassVar[int] = 48_000_000  # its two images, base64
+
     kind: Literal["dlo.CameraFrame/v1"] = "dlo.CameraFrame/v1"
     seq: int = Field(ge=0)
     camera: str = Field("top", max_length=50)
@@ -339,7 +342,9 @@ class InvalidMessage(Message):
     kind: Literal["dlo.InvalidMessage/v1"] = "dlo.InvalidMessage/v1"
     key: str = Field(max_length=1000)
     error: str = Field(max_length=5000)
-    payload_b64: str = Field(description="the received bytes, base64")
+    payload_b64: str = Field(description="the received bytes, base64 (of a payload longer than its message may be: "
+                                         "its first MAX_JSON_BYTES only)")
+    size_bytes: int | None = Field(None, ge=0, description="how long the payload was, bytes, when only its start is kept")
 
 
 class RecordingGap(Message):

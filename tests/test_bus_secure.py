@@ -353,3 +353,18 @@ def test_a_late_subscriber_gets_the_publishers_history_on_a_secure_bus(stack):
         es.callback(late.undeclare_all)
         late.subscribe_history("dlo/hist/**", lambda s: got.append(s.payload.to_string()), lambda miss: None)
         assert wait_until(lambda: len(got) == 5, 10), got
+
+
+def test_a_command_numbered_10_18_does_not_lock_out_the_controllers_own(stack):
+    sec, watch = stack
+    with open_raw(sec.config("controller")) as controller:
+        def put(seq: int, goal_id: str) -> None:
+            controller.put("dlo/sim/robot/command", VelocityCommand(task="2d", seq=seq, goal_id=goal_id,
+                                                                    r_dot=[0.0] * 6).to_json_bytes())
+        put(700, "running")
+        assert wait_until(lambda: watch.commanded(700), 10)
+        put(10**18, "lock")  # another goal's number: not the running goal's business
+        put(10**18 - 1, "running")  # the running goal's own, leaping: refused
+        put(701, "running")
+        assert wait_until(lambda: watch.commanded(701), 10)  # the controller's own is applied
+    assert not watch.commanded(10**18 - 1)

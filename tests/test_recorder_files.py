@@ -101,6 +101,20 @@ def test_rotates_by_size_and_loses_nothing(tmp_path):
             make_reader(fh).get_summary()  # every rotated file is finished
 
 
+def test_past_the_quota_junk_is_counted_not_written_and_every_valid_message_is(tmp_path):
+    junk = b"x" * 200_000
+    items = [item for i in range(20) for item in ((STATE_KEY, junk), (STATE_KEY, state_bytes(i)))]
+    rec = run_recorder(tmp_path, items, invalid_quota_mb=1.0)
+    written = list(read_messages(tmp_path))
+    assert [r.message["seq"] for r in written if not is_invalid_topic(r.topic)] == list(range(20))
+    kept = [r for r in written if is_invalid_topic(r.topic)]
+    assert 0 < len(kept) < 20 and rec.invalid_dropped == 20 - len(kept)  # 1 MB in all ...
+    assert sum(len(r.message["payload_b64"]) for r in kept) <= 1_000_000
+    assert {(r.message["size_bytes"], len(r.message["payload_b64"])) for r in kept} == {(200_000, 87384)}  # ... each
+    # longer than a message may be, so only its first 64 KiB, base64
+    assert f"quota of 1 MB reached): {rec.invalid_dropped}" in rec.summary()
+
+
 def test_rotates_by_time(tmp_path):
     items = [(STATE_KEY, state_bytes(i)) for i in range(8)]
     rec = run_recorder(tmp_path, items, pause_every=2, pause_s=0.3, max_file_s=0.25, flush_interval_s=0.05)

@@ -53,3 +53,23 @@ def test_a_fault_between_two_commands_still_ends_the_goal():
     gate.interrupt()  # latched and cleared before the next command arrived
     assert "interrupted by a fault" in gate.check(cmd(2), NOW_NS, "")
     assert gate.check(cmd(3, goal="g2"), NOW_NS, "") == ""
+
+
+def test_each_goal_counts_on_its_own_so_a_huge_number_locks_nobody_out():
+    gate = CommandGate()
+    assert gate.check(cmd(41, goal="g1"), NOW_NS, "") == ""
+    assert gate.check(cmd(10**18, goal="lock"), NOW_NS, "") == ""  # a new goal passes whatever its number
+    assert gate.check(cmd(42, goal="g1"), NOW_NS, "") == ""  # ... and does not touch the running one's
+    why = gate.check(cmd(10**18, goal="g1"), NOW_NS, "")
+    assert "jumps" in why and "at most 1000" in why
+    assert gate.check(cmd(43, goal="g1"), NOW_NS, "") == ""
+    assert gate.check(cmd(43 + 1000, goal="g1"), NOW_NS, "") == ""  # 100 s of lost commands is not a forgery
+
+
+def test_a_stamp_or_a_number_no_int64_holds_is_refused_when_decoded():
+    from services.bus.typed import Invalid, decode
+
+    for field, value in (("stamp_ns", 10**400), ("seq", 2**63), ("stamp_ns", 2**63)):
+        data = cmd(1).model_dump() | {field: value}
+        bad = decode(VelocityCommand, VelocityCommand.model_construct(**data).model_dump_json().encode())
+        assert isinstance(bad, Invalid) and field in bad.error, bad

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import subprocess
 import threading
+import time
 
 import pytest
 
@@ -93,10 +94,14 @@ def test_commands_for_another_task_or_garbage_are_refused(router, bus):
         assert wait_until(lambda: any(h.state == "degraded" and "task 3d" in h.detail for h in rec.health), timeout_s=5)
         bus.session.put(keys.ROBOT_COMMAND.on(bus.rig), b'{"kind": "dlo.VelocityCommand/v1", "r_dot": [NaN]}')
         assert wait_until(lambda: any(h.state == "degraded" and "invalid" in h.detail for h in rec.health), timeout_s=5)
+        old = VelocityCommand(task="2d", seq=6, r_dot=[0.0] * 6, stamp_ns=time.time_ns() - 60 * 10**9)  # replayed
+        bus.put(keys.ROBOT_COMMAND, old)
+        assert wait_until(lambda: any(h.state == "degraded" and "60.0" in h.detail and "old" in h.detail
+                                      for h in rec.health), timeout_s=5)  # lockstep has its gate too
         bus.put(keys.ROBOT_COMMAND, VelocityCommand(task="2d", seq=8, r_dot=[0.0] * 6))
         assert wait_until(lambda: rec.with_command(8), timeout_s=5)
         assert wait_until(lambda: rec.health[-1].state == "running", timeout_s=5)
-        assert not rec.with_command(7) and rec.with_command(8)[0].step == 1
+        assert not rec.with_command(7) and not rec.with_command(6) and rec.with_command(8)[0].step == 1
 
 
 def test_wall_clock_runs_at_10_hz_and_holds_still_without_fresh_commands(router, bus):

@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 import zenoh
 
@@ -72,6 +73,9 @@ def secure_stack(tmp_path_factory):
 
 
 def start_goal(config, seen: Seen, goal_id: str) -> zenoh.Session:
+    with seen.lock:
+        before = len(seen.statuses)
+    assert wait_until(lambda: len(seen.statuses) > before + 1, 20)  # a controller runs (maybe a restarted one)
     operator = open_raw(config("operator"))
     operator.put("dlo/sim/goal", json.dumps({**GOAL, "goal_id": goal_id}))
     assert wait_until(lambda: seen.of(seen.responses, goal_id), 10)
@@ -126,3 +130,63 @@ def test_vision_or_the_recorder_holding_alive_controller_does_not_delay_the_stop
         for f in forgers:
             f.close()
         operator.close()
+
+
+def ticks_between(seen: Seen, goal_id: str, start_ns: int, end_ns: int) -> list[float]:
+    """The controller's tick periods (each status says how long since the tick before), s."""
+    with seen.lock:
+        return [s["tick_period_s"] for s in seen.statuses
+                if s["goal_id"] == goal_id and s["tick_period_s"] and start_ns <= s["stamp_ns"] <= end_ns]
+
+
+def test_a_huge_goal_and_a_huge_payload_do_not_stall_the_controller(secure_stack):
+    run_dir, creds, config, seen = secure_stack
+    operator = start_goal(config, seen, "g-big")
+    try:
+        points = b",".join([b"[0.1,0.2]"] * 10**6)
+        huge_goal = b'{"goal_id":"huge","targets":[0],"positions":[' + points + b"]}"  # 10 MB: reaches the controller
+        junk = b"x" * 100_000_000  # 100 MB: more than any session takes, dropped on the way
+        quiet_from = time.time_ns()
+        time.sleep(1.5)  # the same time without them, to compare
+        began = time.time_ns()
+        block = zenoh.CongestionControl.BLOCK  # all of it leaves
+        operator.put("dlo/sim/goal", huge_goal, congestion_control=block)
+        operator.put("dlo/sim/goal", junk, congestion_control=block)
+        assert wait_until(lambda: [r for r in seen.of(seen.responses, "") if "not parsed" in r["reason"]], 10)
+        time.sleep(1.0)  # the ticks of the second after it, too
+        ended = time.time_ns()
+        operator.put("dlo/sim/goal/cancel", json.dumps({"goal_id": "g-big"}))
+    finally:
+        operator.close()
+    quiet, ticks = ticks_between(seen, "g-big", quiet_from, began), ticks_between(seen, "g-big", began, ended)
+    assert len(ticks) >= 10 and max(ticks) < 0.25, (ticks, quiet)  # whatever the load: no stall (it was 2-5 s)
+    if max(quiet) >= 0.15:
+        pytest.skip(f"this machine is too loaded to judge: a tick {max(quiet):.3f} s apart with nothing sent")
+    with seen.lock:
+        steps = [s["applied_ns"] for _, s in seen.states if s["applied_ns"] and began <= s["applied_ns"] <= ended]
+    robot_io_late_s = max(np.diff(steps), default=0) * 1e-9
+    if max(ticks) >= 0.15 and robot_io_late_s >= 0.15:  # robot_io receives none of it: the CPU was short, not the loop
+        pytest.skip(f"this machine is too loaded to judge: robot_io's own steps {robot_io_late_s:.3f} s apart")
+    assert len(ticks) >= 10 and max(ticks) < 0.15, (ticks, quiet)
+    services = json.loads((run_dir / "state.json").read_text())["services"]
+    assert {name: s["restarts"] for name, s in services.items() if name != "controller"} == {
+        "router": 0, "recorder": 0, "robot_io": 0, "estimator": 0}
+    assert services["controller"]["restarts"] <= 1  # the test before killed it once
+
+
+def test_floods_of_goals_and_resets_are_refused_past_a_rate_with_why(secure_stack):
+    run_dir, creds, config, seen = secure_stack
+    responses: list[dict] = []
+    with open_raw(config("operator")) as operator, open_raw(config("viewer")) as viewer:
+        viewer.declare_subscriber("dlo/sim/robot/response", lambda s: responses.append(json.loads(s.payload.to_bytes())))
+        time.sleep(0.2)  # the subscription reaches the router before the flood starts (no reply waits for it)
+        for i in range(30):
+            operator.put("dlo/sim/goal", json.dumps({"goal_id": f"flood-{i}", "targets": [0], "positions": [[9.0, 9.0]]}))
+        for i in range(10):
+            operator.put("dlo/sim/robot/reset", json.dumps({"request_id": f"reset-{i}"}))
+        ids = [f"flood-{i}" for i in range(30)]
+        assert wait_until(lambda: all(seen.of(seen.responses, g) for g in ids) and len(responses) == 10, 10)
+    flooded = [g for g in ids if "too many goals" in seen.of(seen.responses, g)[0]["reason"]]
+    assert 15 <= len(flooded) <= 20, flooded  # 10 at once, then 5 a second
+    refused = [r for r in responses if "too many home and reset requests" in r["reason"]]
+    assert len(refused) == 7 and all(not r["accepted"] for r in refused), responses

@@ -13,6 +13,10 @@ from pydantic import BaseModel, Field, model_validator
 from schemas.keys import DEFAULT_RIG
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+"""What a session accepts in one message, bytes (Zenoh's default is 1 GiB): more than any message may be (a
+camera frame: 48 MB), and a larger one is dropped while it is reassembled, before anything reads it."""
+MAX_MESSAGE_SETTING = "transport/link/rx/max_message_size"
 SECURE_CONFIG_NAME = "zenoh.json5"
 
 
@@ -88,6 +92,7 @@ class BusConfig(BaseModel):
             cfg.insert_json5("listen/endpoints", json.dumps(listen))
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         cfg.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        cfg.insert_json5(MAX_MESSAGE_SETTING, json.dumps(MAX_MESSAGE_BYTES))
         if self.mode == "client":
             cfg.insert_json5("connect/timeout_ms", json.dumps(self.connect_timeout_ms))
         for path, value in self.extra_json5.items():

@@ -30,7 +30,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
 from services.bus.acl import ROLES, access_control
-from services.bus.config import ca_dir_of, role_config_file as role_config
+from services.bus.config import MAX_MESSAGE_BYTES, ca_dir_of, role_config_file as role_config
 
 PASSWORDS = "passwords.txt"
 CERT_DAYS = 3650
@@ -83,7 +83,7 @@ def router_config(endpoint: str) -> dict:
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
             "link": {"tls": {"listen_certificate": "router.crt", "listen_private_key": "router.key"},
-                     "tx": {"lease": 1000}},
+                     "tx": {"lease": 1000}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
             "auth": {"usrpwd": {"dictionary_file": PASSWORDS}},
         },
         "access_control": access_control(),
@@ -97,7 +97,8 @@ def client_config(endpoint: str, ca_pem: bytes, user: str, password: str) -> dic
         "connect": {"endpoints": [endpoint], "timeout_ms": 3000},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {
-            "link": {"tls": {"root_ca_certificate_base64": base64.b64encode(ca_pem).decode()}, "tx": {"lease": 1000}},
+            "link": {"tls": {"root_ca_certificate_base64": base64.b64encode(ca_pem).decode()}, "tx": {"lease": 1000},
+                     "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
             "auth": {"usrpwd": {"user": user, "password": password}},
         },
     }

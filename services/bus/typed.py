@@ -33,6 +33,8 @@ HEARTBEAT_S = 0.5
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 JSON = zenoh.Encoding.APPLICATION_JSON
+LOOP_PRIORITY = zenoh.Priority.INTERACTIVE_HIGH
+"""The priority of the loop's keys (Key.loop) and of the Jacobian query (its reply follows it)."""
 
 
 @dataclass(frozen=True)
@@ -42,9 +44,15 @@ class Invalid:
     key: str
     error: str
     payload: bytes
+    too_large: bool = False
+    """longer than its message may be: not parsed at all (do not try to read anything from it either)"""
 
 
 def decode(model: type[M], payload: bytes, key: str = "") -> M | Invalid:
+    """The message, or why not; a payload longer than `model.max_json_bytes` is refused before it is parsed."""
+    if len(payload) > model.max_json_bytes:
+        return Invalid(key, f"{model.__name__}: {len(payload)} bytes, more than the {model.max_json_bytes} it may "
+                            f"have: not parsed", payload, too_large=True)
     try:
         return model.model_validate_json(payload)
     except ValidationError as e:
@@ -64,11 +72,12 @@ def _key_str(key: Key | str, rig: str) -> str:
 
 
 class TypedPublisher(Generic[M]):
-    def __init__(self, session: zenoh.Session, key: str, model: type[M], block: bool, history_samples: int):
+    def __init__(self, session: zenoh.Session, key: str, model: type[M], block: bool, history_samples: int,
+                 priority: zenoh.Priority = zenoh.Priority.DEFAULT):
         self.key = key
         self.model = model
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self._pub = declare_advanced_publisher(session, key, encoding=JSON, congestion_control=cc,
+        self._pub = declare_advanced_publisher(session, key, encoding=JSON, congestion_control=cc, priority=priority,
                                                cache=CacheConfig(max_samples=history_samples),
                                                sample_miss_detection=MissDetectionConfig(heartbeat=HEARTBEAT_S),
                                                publisher_detection=True)
@@ -134,7 +143,8 @@ class Bus:
         (it may recover them from the publisher's history) instead of stalling the publisher's loop."""
         if block is None:
             block = not getattr(key, "realtime", False)
-        pub = TypedPublisher(self.session, self.key(key), model or key.message, block, self.history_samples)
+        priority = LOOP_PRIORITY if getattr(key, "loop", False) else zenoh.Priority.DEFAULT
+        pub = TypedPublisher(self.session, self.key(key), model or key.message, block, self.history_samples, priority)
         self._declared.append(pub)
         return pub
 
@@ -249,7 +259,8 @@ class Bus:
         reply_model = reply_model or key.reply
         k = self.key(key)
         replies = self.session.get(k, payload=request.to_json_bytes(), encoding=JSON, timeout=timeout_s,
-                                   consolidation=zenoh.ConsolidationMode.NONE)
+                                   consolidation=zenoh.ConsolidationMode.NONE,
+                                   priority=LOOP_PRIORITY if key.loop else zenoh.Priority.DEFAULT)
         for reply in replies:
             if reply.ok is not None:
                 return decode(reply_model, reply.ok.payload.to_bytes(), k)

@@ -83,6 +83,8 @@ class ControllerConfig(BaseModel):
         None, description="box the desired feature positions must lie in, low corner, m (None: the task's default)")
     workspace_max_m: tuple[float, float, float] | None = Field(None, description="high corner of that box, m")
     features_m: int = Field(8, ge=1, description="features expected before any has been seen")
+    goals_per_s: float = Field(5.0, gt=0, description="goals (valid or not) taken per second, on average ...")
+    goals_burst: int = Field(10, ge=1, description="... and at most this many at once: a flood is rejected, with why")
 
     def workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """The workspace box (low, high), m: the rig's (services/rig_limits.py) unless set here."""

@@ -34,6 +34,7 @@ from services.controller.control_law import is_safe_command
 from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.step import GoalStepper, Sample, sample_of
 from services.controller.pairing import SentCommands, StateHistory
+from services.rate_limit import RateLimit
 from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
                                             parse_goal, validate_goal)
 
@@ -91,6 +92,7 @@ class ControllerService:
         self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE,
                                                         also=self.history.add if cfg.clock == "wall" else None)
         self.sent = SentCommands()  # what each state's command_seq commanded (pairing.py)
+        self._goal_rate = RateLimit(cfg.goals_per_s, cfg.goals_burst)
         b.subscribe(keys.GOAL, self._on_goal, on_invalid=self._on_bad_goal)
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
         b.subscribe(keys.ROBOT_HOME, lambda r: self._on_robot_request("sent the robot home", r))
@@ -125,6 +127,11 @@ class ControllerService:
         return ObjectLimits(m=m, l=self.spec.l, length_m=length, workspace_min_m=lo, workspace_max_m=hi)
 
     def _on_bad_goal(self, bad: Invalid) -> None:
+        if self._flooded(""):
+            return
+        if bad.too_large:
+            self._reject("", bad.error)
+            return
         try:
             parse_goal(bad.payload)
         except GoalRejected as e:
@@ -138,7 +145,17 @@ class ControllerService:
         self.last_response = response  # the status repeats it for clients that missed the message
         self.response_pub.put(response)
 
+    def _flooded(self, goal_id: str) -> bool:
+        """Past the goals' rate: rejected (and True)."""
+        if self._goal_rate.allow(time.monotonic()):
+            return False
+        self._reject(goal_id, f"too many goals: at most {self.cfg.goals_burst} at once and {self.cfg.goals_per_s:g} "
+                              f"a second")
+        return True
+
     def _on_goal(self, goal: GoalShape) -> None:
+        if self._flooded(goal.goal_id):
+            return
         try:
             limits = self.object_limits()
             valid = validate_goal(goal, limits)

@@ -25,15 +25,18 @@ _D = {name: field.default for name, field in RecorderConfig.model_fields.items()
               help="Start a new file after about this many MB.")
 @click.option("--max-file-s", type=float, default=_D["max_file_s"], show_default=True,
               help="Start a new file after this many seconds.")
+@click.option("--invalid-quota-mb", type=float, default=_D["invalid_quota_mb"], show_default=True,
+              help="Write invalid payloads up to this many MB in all; past it they are only counted.")
 @bus_options
 @click.pass_context
-def record(ctx, out_dir, keys, prefix, flush_interval_s, max_file_mb, max_file_s, bus_config):
+def record(ctx, out_dir, keys, prefix, flush_interval_s, max_file_mb, max_file_s, invalid_quota_mb, bus_config):
     """Record every message on the bus into MCAP files (Foxglove opens them).
 
     One channel per key, JSON messages with the model's JSON Schema, log_time = receive time,
     publish_time = the message's stamp_ns, ZSTD chunks. The file is written as NAME.mcap.part, flushed
     and fsynced every second, and renamed to NAME.mcap when finished (SIGINT/SIGTERM, or rotation by
-    size and time). Payloads that fail validation are kept, as dlo.InvalidMessage on topic invalid/<key>.
+    size and time). Payloads that fail validation are kept, as dlo.InvalidMessage on topic invalid/<key>, up
+    to --invalid-quota-mb (then counted, and said so; every valid message is still written).
     At exit it prints the messages written per channel and the final file.
 
     \b
@@ -52,7 +55,7 @@ def record(ctx, out_dir, keys, prefix, flush_interval_s, max_file_mb, max_file_s
 
     setup_logging()
     config = RecorderConfig(out_dir=out_dir, keys=keys, prefix=prefix, flush_interval_s=flush_interval_s,
-                            max_file_mb=max_file_mb, max_file_s=max_file_s)
+                            max_file_mb=max_file_mb, max_file_s=max_file_s, invalid_quota_mb=invalid_quota_mb)
     try:
         recorder = record_until_stopped(Recorder(config), bus_config)
     except OSError as e:

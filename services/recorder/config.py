@@ -16,6 +16,13 @@ class RecorderConfig(BaseModel):
     max_file_mb: float = Field(1024.0, gt=0, description="start a new file after about this many MB (1 MB = 1e6 bytes)")
     max_file_s: float = Field(3600.0, gt=0, description="start a new file after this long, s")
     chunk_bytes: int = Field(1_000_000, ge=1024, description="uncompressed size at which a chunk is closed early, bytes")
+    invalid_quota_mb: float = Field(100.0, ge=0, description="invalid payloads are written (base64) up to this many MB "
+                                                             "in all; past it they are counted, not written, and "
+                                                             "every valid message still is")
+
+    @property
+    def invalid_quota_bytes(self) -> int:
+        return int(self.invalid_quota_mb * 1e6)
 
     @property
     def max_file_bytes(self) -> int:

@@ -45,6 +45,9 @@ class Recorder:
         self.metadata = {"keys": config.keys, "host": socket.gethostname(), "pid": str(os.getpid()), **(metadata or {})}
         self.files: list[Path] = []
         self.counts: Counter[str] = Counter()
+        self.invalid_bytes = 0
+        self.invalid_dropped = 0
+        """invalid payloads past the quota: counted, not written"""
         self.error: BaseException | None = None
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name="recorder-writer")
@@ -118,6 +121,14 @@ class Recorder:
 
     def _write(self, item: tuple[int, str, bytes, int] | Entry) -> None:
         entry = item if isinstance(item, Entry) else classify(item[1], item[2], item[0], item[3])
+        if entry.invalid:
+            if self.invalid_bytes + len(entry.data) > self.config.invalid_quota_bytes:
+                if not self.invalid_dropped:
+                    log.warning("invalid payloads reached the quota of %g MB: further ones are counted, not written "
+                                "(valid messages are all written)", self.config.invalid_quota_mb)
+                self.invalid_dropped += 1
+                return
+            self.invalid_bytes += len(entry.data)
         self._file.write(entry)
         self.counts[entry.topic] += 1
 
@@ -166,6 +177,9 @@ class Recorder:
         lines = [f"{'channel':<{width}}  messages"]
         lines += [f"{topic:<{width}}  {n}" for topic, n in sorted(self.counts.items())]
         lines.append(f"{'total':<{width}}  {sum(self.counts.values())}")
+        if self.invalid_dropped:
+            lines.append(f"invalid payloads not written (quota of {self.config.invalid_quota_mb:g} MB reached): "
+                         f"{self.invalid_dropped}")
         if len(self.files) > 1:
             lines.append(f"files: {len(self.files)} in {self.config.out_dir}")
         if self.files:

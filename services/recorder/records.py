@@ -17,7 +17,7 @@ from __future__ import annotations
 import base64
 from dataclasses import dataclass
 
-from schemas.base import Message
+from schemas.base import MAX_JSON_BYTES, Message
 from schemas.keys import message_for_key
 from schemas.messages import InvalidMessage, RecordingGap
 from services.bus.typed import Invalid, decode
@@ -62,7 +62,7 @@ class Entry:
 
 def classify(key: str, payload: bytes, receive_ns: int, sequence: int = 0) -> Entry:
     """The entry for `payload` received on `key` at `receive_ns` (ns since the Unix epoch). Never raises."""
-    model = message_for_key(key)
+    model, size = message_for_key(key), None
     if model is None:
         error = f"no message is defined for key {key!r}"
     else:
@@ -70,8 +70,10 @@ def classify(key: str, payload: bytes, receive_ns: int, sequence: int = 0) -> En
         if not isinstance(decoded, Invalid):
             return Entry(key, key, model, payload, receive_ns, decoded.stamp_ns, sequence)
         error = decoded.error
+        if decoded.too_large:  # its start tells what it was; all of it would cost disk and the writer's time
+            size, payload = len(payload), payload[:MAX_JSON_BYTES]
     record = InvalidMessage(stamp_ns=receive_ns, key=key[:_MAX_KEY], error=error[:_MAX_ERROR],
-                            payload_b64=base64.b64encode(payload).decode())
+                            payload_b64=base64.b64encode(payload).decode(), size_bytes=size)
     return Entry(invalid_topic(key), key, InvalidMessage, record.to_json_bytes(), receive_ns, receive_ns, sequence)
 
 

@@ -20,6 +20,7 @@ its own); reset puts the twin's object back to its straight start at once, and a
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -34,6 +35,7 @@ from schemas.messages import EndEffectorState, FeaturePositions, RobotRequest, R
 from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
+from services.rate_limit import RateLimit
 from services.robot_io.command_gate import CommandGate
 from services.realtime import Realtime
 from services.robot_io.pose_servo import PoseServo, end_poses_reached, pose_velocity
@@ -47,6 +49,13 @@ class ServiceConfig(BaseModel):
     clock: Literal["wall", "sim"] = "wall"
     period_s: float = Field(0.1, gt=0, le=1.0, description="wall clock: loop period, s")
     deadman_s: float = Field(0.25, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
+    sim_max_age_s: float = Field(5.0, gt=0, le=60.0,
+                                 description="sim clock: a command stamped further than this from now is ignored, s "
+                                             "(lockstep waits for nobody's clock, but a replayed command is old)")
+    queue_max: int = Field(64, ge=1, le=10_000, description="sim clock: commands waiting for their step, at most")
+    requests_max: int = Field(8, ge=1, le=1000, description="home and reset requests waiting, at most")
+    requests_per_s: float = Field(1.0, gt=0, description="home and reset requests accepted per second, on average ...")
+    requests_burst: int = Field(3, ge=1, description="... and at most this many at once (a flood is refused, with why)")
     state_phase_s: float | None = Field(
         0.06, ge=0, description="wall clock: publish each state this long after its step began, s, so that states "
                                 "(and the commands they trigger) follow the clock, not the backend's step time (the "
@@ -93,16 +102,18 @@ class RobotIO:
         self.seq = 0
         self._lock = threading.Lock()
         self._newest: tuple[VelocityCommand, float] | None = None  # wall clock: command, monotonic arrival
-        self._queue: queue.Queue[VelocityCommand | None] = queue.Queue()  # sim clock (None: a request to handle)
+        # sim clock (None: a request to handle); bounded, as every queue on the way in
+        self._queue: queue.Queue[VelocityCommand | None] = queue.Queue(cfg.queue_max)
         self._degraded = ""
-        self.gate = CommandGate(cfg.deadman_s if cfg.clock == "wall" else None)
+        self.gate = CommandGate(cfg.deadman_s if cfg.clock == "wall" else cfg.sim_max_age_s)
+        self._request_rate = RateLimit(cfg.requests_per_s, cfg.requests_burst)
         robot.on_fault(self._on_fault)
         self._last: tuple[EndEffectorState, FeaturePositions | None] | None = None
         self.state_pub = self.bus.publisher(ROBOT_STATE)
         self.features_pub = self.bus.publisher(FEATURES_TWIN)
         self.bus.subscribe(ROBOT_COMMAND, self._on_command, on_invalid=self._on_invalid)
         self.response_pub = self.bus.publisher(ROBOT_RESPONSE)
-        self._requests: queue.Queue[tuple[str, RobotRequest]] = queue.Queue()
+        self._requests: queue.Queue[tuple[str, RobotRequest]] = queue.Queue(cfg.requests_max)
         self._homing: Homing | None = None
         for key, operation in ((ROBOT_HOME, "home"), (ROBOT_RESET, "reset")):
             self.bus.subscribe(key, lambda r, op=operation: self._on_request(op, r),
@@ -130,15 +141,29 @@ class RobotIO:
                 self._degrade(why)
             return
         if self.cfg.clock == "sim":
-            self._queue.put(cmd)
+            try:
+                self._queue.put_nowait(cmd)
+            except queue.Full:
+                self._degrade(f"command {cmd.seq} not applied: {self.cfg.queue_max} commands wait for their step already")
         else:
             with self._lock:
                 self._newest = (cmd, time.monotonic())
 
     def _on_request(self, operation: str, request: RobotRequest) -> None:
-        self._requests.put((operation, request))
+        refusal = dict(request_id=request.request_id, operation=operation, accepted=False)
+        if not self._request_rate.allow(time.monotonic()):
+            self._respond(RobotResponse(**refusal, reason=f"too many home and reset requests: at most "
+                                                           f"{self.cfg.requests_burst} at once and "
+                                                           f"{self.cfg.requests_per_s:g} a second"))
+            return
+        try:
+            self._requests.put_nowait((operation, request))
+        except queue.Full:
+            self._respond(RobotResponse(**refusal, reason=f"{self.cfg.requests_max} requests wait already"))
+            return
         if self.cfg.clock == "sim":
-            self._queue.put(None)  # wakes the lockstep loop, which handles requests between steps
+            with contextlib.suppress(queue.Full):  # a full queue wakes the lockstep loop anyway
+                self._queue.put_nowait(None)  # wakes the lockstep loop, which handles requests between steps
 
     def _respond(self, response: RobotResponse) -> None:
         (log.info if response.accepted else log.warning)("%s %r: %s", response.operation, response.request_id,
