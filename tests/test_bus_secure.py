@@ -368,3 +368,39 @@ def test_a_command_numbered_10_18_does_not_lock_out_the_controllers_own(stack):
         put(701, "running")
         assert wait_until(lambda: watch.commanded(701), 10)  # the controller's own is applied
     assert not watch.commanded(10**18 - 1)
+
+
+def test_operators_by_name_act_on_their_own_rig_only_and_a_revoked_one_is_refused_at_once(tmp_path):
+    credentials = tmp_path / "credentials"
+    endpoint = fresh_credentials(credentials)
+    dlo_cli = lambda *args: subprocess.run([sys.executable, "-m", "services.cli", "credentials", *args, "--dir",  # noqa: E731
+                                            str(credentials)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    for name, rig in (("alice", "cell-a"), ("bob", "cell-b")):
+        made = dlo_cli("add-operator", name, "--rig", rig)
+        assert made.returncode == 0 and f"operator {name} on {rig}" in made.stdout, made.stdout + made.stderr
+    assert dlo_cli("add-operator", "viewer").returncode != 0  # a role's name is not an operator's
+    seen: list[str] = []
+    with secure_router(credentials, endpoint) as sec, open_raw(sec.config("viewer")) as viewer:
+        viewer.declare_subscriber("dlo/**", lambda s: seen.append(str(s.key_expr)))
+        alice = open_raw(sec.config("alice"))
+        try:
+            peeked: list[str] = []
+            alice.declare_subscriber("dlo/cell-b/**", lambda s: peeked.append(str(s.key_expr)))
+            flush(alice)
+            alice.put("dlo/cell-b/robot/reset", b'{"request_id": "from-a"}')  # another rig's
+            alice.put("dlo/cell-a/goal/outcome", b'{"goal_id": "x"}')  # the controller's answer
+            with open_raw(sec.config("bob")) as bob:
+                bob.put("dlo/cell-b/robot/home", b'{"request_id": "probe"}')
+                flush(bob)
+            alice.put("dlo/cell-a/robot/reset", b'{"request_id": "probe"}')
+            flush(alice)
+            assert wait_until(lambda: {"dlo/cell-b/robot/home", "dlo/cell-a/robot/reset"} <= set(seen), 5)
+            assert "dlo/cell-b/robot/reset" not in seen and "dlo/cell-a/goal/outcome" not in seen, seen
+            assert "dlo/cell-b/robot/home" not in peeked  # nor may she read rig B (her own put she sees locally)
+            revoked = sec.config("alice")
+            done = dlo_cli("revoke", "alice")
+            assert done.returncode == 0 and "revoked alice" in done.stdout, done.stdout + done.stderr
+            assert wait_until(lambda: refused(revoked), 10)  # the router started again without her
+            assert not refused(sec.config("bob")) and not refused(sec.config("operator"))
+        finally:
+            alice.close()

@@ -4,7 +4,8 @@ The rights come from the one table of keys (schemas/keys.py: who writes each key
 queryable), not spelled out again. The router checks what each authenticated client sends it (ingress): a role
 may put the keys it writes, serve and query its queryables, put its own health (health/<role>) and hold its own
 liveliness token (alive/<role>). Every role may subscribe and receive (egress), but only what the ingress rules let
-through exists to be received. Keys are patterns over every rig (dlo/*/…).
+through exists to be received. Keys are patterns over every rig (dlo/*/…), except for the operators added by
+name, whose rights (reading included) may be limited to some rigs (dlo/<rig>/…).
 
 Zenoh's advanced publisher and subscriber (history, recovery, detection: services/bus/typed.py) talk on
 <key>/@adv/…, which `dlo/**` does not match: a writer of a key also gets its <key>/@adv/pub/** (cache queryable,
@@ -27,8 +28,8 @@ ADVANCED = "dlo/**/@adv/**"
 SUBSCRIBER_DETECTION = "dlo/**/@adv/sub/**"
 
 
-def on_every_rig(suffix: str) -> str:
-    return f"dlo/*/{suffix}"
+def on_rig(suffix: str, rig: str = "*") -> str:
+    return f"dlo/{rig}/{suffix}"
 
 
 def advanced_of(key: str) -> str:
@@ -47,13 +48,13 @@ class Rights:
     """a long-running service: puts its own health and keeps its own liveliness token"""
 
 
-def rights_of(role: str) -> Rights:
-    """A role's rights, read from the table of keys."""
-    writes = tuple(on_every_rig(k.suffix) for k in ALL_KEYS if role in k.writers)
-    queryables = {on_every_rig(k.suffix) for k in ALL_KEYS if k.reply is not None}
+def rights_of(role: str, rig: str = "*") -> Rights:
+    """A role's rights on `rig` (every rig: *), read from the table of keys."""
+    writes = tuple(on_rig(k.suffix, rig) for k in ALL_KEYS if role in k.writers)
+    queryables = {on_rig(k.suffix, rig) for k in ALL_KEYS if k.reply is not None}
     return Rights(put=tuple(k for k in writes if k not in queryables),
                   serve=tuple(k for k in writes if k in queryables),
-                  query=tuple(on_every_rig(k.suffix) for k in ALL_KEYS if role in k.askers),
+                  query=tuple(on_rig(k.suffix, rig) for k in ALL_KEYS if role in k.askers),
                   service=role in SERVICES)
 
 
@@ -66,14 +67,15 @@ def _rule(rule_id: str, messages: tuple[str, ...], flow: str, keys: tuple[str, .
     return {"id": rule_id, "messages": list(messages), "flows": [flow], "permission": "allow", "key_exprs": list(keys)}
 
 
-def role_rules(role: str, rights: Rights) -> list[dict]:
-    """The ingress rules of one role (ids prefixed with the role)."""
-    own_health = (on_every_rig(f"health/{role}"),) if rights.service else ()
-    own_token = (on_every_rig(f"{ALIVE}/{role}"),) if rights.service else ()
+def role_rules(role: str, rights: Rights, rig: str = "*") -> list[dict]:
+    """The ingress rules of one role on `rig` (ids prefixed with the role)."""
+    own_health = (on_rig(f"health/{role}", rig),) if rights.service else ()
+    own_token = (on_rig(f"{ALIVE}/{role}", rig),) if rights.service else ()
+    everything, advanced = (EVERYTHING, ADVANCED) if rig == "*" else (f"dlo/{rig}/**", f"dlo/{rig}/**/@adv/**")
     wanted = [
-        ("read", READ_MESSAGES, (EVERYTHING, ADVANCED)),
-        ("history", ("query",), (ADVANCED,)),
-        ("detected", ("liveliness_token",), (SUBSCRIBER_DETECTION,)),
+        ("read", READ_MESSAGES, (everything, advanced)),
+        ("history", ("query",), (advanced,)),
+        ("detected", ("liveliness_token",), (f"{everything}/@adv/sub/**",)),
         ("put", ("put",), rights.put + own_health),
         ("cache", ("reply",), rights.put),
         ("advanced", ("put", "liveliness_token", "declare_queryable", "reply"), tuple(map(advanced_of, rights.put))),
@@ -84,14 +86,20 @@ def role_rules(role: str, rights: Rights) -> list[dict]:
     return [_rule(f"{role}-{name}", messages, "ingress", keys) for name, messages, keys in wanted if keys]
 
 
-def access_control(roles: dict[str, Rights] = ROLES) -> dict:
+def access_control(roles: dict[str, Rights] = ROLES, operators: dict[str, list[str]] | None = None) -> dict:
     """The router's `access_control` block: deny by default; each role, authenticated by its user name, gets its
-    ingress rules, and every role may receive what the router forwards (egress)."""
+    ingress rules, and every role may receive what the router forwards (egress). `operators`: further users by
+    name, each with the operator's rights on the rigs listed (* for all)."""
     rules = [_rule("receive", ALL_MESSAGES, "egress", (EVERYTHING, ADVANCED))]
     subjects, policies = [], []
-    for role, rights in roles.items():
-        mine = role_rules(role, rights)
+    grants = [(role, rights, "*") for role, rights in roles.items()]
+    grants += [(name, rights_of("operator", rig), rig) for name, rigs in (operators or {}).items() for rig in rigs]
+    mine_of: dict[str, list[str]] = {}
+    for user, rights, rig in grants:
+        mine = role_rules(user if rig == "*" else f"{user}@{rig}", rights, rig)
         rules += mine
-        subjects.append({"id": role, "usernames": [role]})
-        policies.append({"id": role, "subjects": [role], "rules": ["receive", *(r["id"] for r in mine)]})
+        mine_of.setdefault(user, []).extend(r["id"] for r in mine)
+    for user, mine in mine_of.items():
+        subjects.append({"id": user, "usernames": [user]})
+        policies.append({"id": user, "subjects": [user], "rules": ["receive", *mine]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -3,13 +3,15 @@ complete Zenoh configuration per role (what `zenoh.Config.from_file` and every `
 
     DIR/router/zenoh.json5                 the router: TLS listener, user/password dictionary, access control
     DIR/router/router.crt, router.key, passwords.txt     (its paths are relative to its folder)
+    DIR/router/operators.json              the operators added by name, and the rigs each may act on
     DIR/<role>/zenoh.json5                 a client of the router: endpoint, the CA (inline), user and password
     DIR-ca/ca.crt, ca.key                  the stack's own certificate authority, beside DIR, not in it
 
 Each folder is all that its process needs: `dlo up` shows each service its own folder only, the compose file mounts
 it alone, and the CA key (needed only to issue a router certificate) is never in DIR. Made once
 (`ensure_credentials`) and kept: a second `dlo up --secure` reuses them, so an operator's copy of their file stays
-valid; `rotate` gives a role a new password, `revoke` removes it (the router reads its dictionary when it starts).
+valid; `add_operator` gives an operator credentials of their own, limited to some rigs if need be, `issue` gives
+a user a new password, `revoke` removes one (a running `dlo router` starts again with the change).
 Private keys, passwords and the files holding them are mode 0600, folders 0700; nothing here logs them.
 """
 
@@ -21,6 +23,7 @@ import datetime as dt
 import ipaddress
 import json
 import os
+import re
 import secrets
 from pathlib import Path
 
@@ -29,6 +32,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
+from schemas.keys import SERVICES
 from services.bus.acl import ROLES, access_control
 from services.bus.config import MAX_MESSAGE_BYTES, ca_dir_of, role_config_file as role_config
 
@@ -75,8 +79,9 @@ def _pem(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
 
-def router_config(endpoint: str) -> dict:
-    """The router's configuration; its files are named relative to its own folder (BusConfig resolves them)."""
+def router_config(endpoint: str, operators: dict[str, list[str]] | None = None) -> dict:
+    """The router's configuration (`operators`: users by name, the rigs each may act on); its files are named
+    relative to its own folder (BusConfig resolves them)."""
     return {
         "mode": "router",
         "listen": {"endpoints": [endpoint]},
@@ -86,7 +91,7 @@ def router_config(endpoint: str) -> dict:
                      "tx": {"lease": 1000}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
             "auth": {"usrpwd": {"dictionary_file": PASSWORDS}},
         },
-        "access_control": access_control(),
+        "access_control": access_control(operators=operators),
     }
 
 
@@ -124,6 +129,41 @@ def make_credentials(directory: Path, endpoint: str, hosts: list[str]) -> None:
         issue(directory, role)
 
 
+OPERATORS = "operators.json"
+OPERATOR_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.\-]{0,63}$")
+RIG_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def operators_of(directory: Path) -> dict[str, list[str]]:
+    """The operators added by name: name -> the rigs they may act on (["*"]: all)."""
+    path = Path(directory) / "router" / OPERATORS
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _write_router(directory: Path, operators: dict[str, list[str]]) -> None:
+    """The router's operators and configuration, rewritten where they changed (a running router starts again
+    with them: services/bus/router.py)."""
+    endpoint = json.loads(role_config(directory, "router").read_text())["listen"]["endpoints"][0]
+    for path, text in ((Path(directory) / "router" / OPERATORS, json.dumps(operators, indent=2)),
+                       (role_config(directory, "router"), json.dumps(router_config(endpoint, operators), indent=2))):
+        if not path.exists() or path.read_text() != text:
+            _write(path, text, private=True)
+
+
+def add_operator(directory: Path, name: str, rigs: list[str]) -> Path:
+    """An operator of their own, `name`, who may act on `rigs` (["*"]: every rig): a password, a zenoh.json5 in
+    DIR/<name>/ and the router's rights for them; ValueError for a bad or taken name. The file's path."""
+    if not OPERATOR_NAME.match(name) or name in (*ROLES, "router"):
+        raise ValueError(f"{name!r} is not a name for an operator: letters, digits, _ . -, not a role's name")
+    if not rigs or not all(r == "*" or RIG_NAME.match(r) for r in rigs):
+        raise ValueError(f"rigs are names of letters, digits, _ and -, or *: not {rigs}")
+    operators = operators_of(directory)
+    operators[name] = sorted(set(rigs))
+    path = issue(directory, name)
+    _write_router(directory, operators)
+    return path
+
+
 def _passwords(directory: Path) -> dict[str, str]:
     path = Path(directory) / "router" / PASSWORDS
     lines = path.read_text().splitlines() if path.exists() else []
@@ -135,11 +175,12 @@ def _write_passwords(directory: Path, passwords: dict[str, str]) -> None:
 
 
 def issue(directory: Path, user: str) -> Path:
-    """A new password for `user` (a role): its zenoh.json5 rewritten, the router's dictionary updated (the old
-    password stops working when the router next starts); the file's path."""
+    """A new password for `user` (a role, or an operator by name): its zenoh.json5 rewritten, the router's
+    dictionary updated (a running `dlo router` starts again with it: the old password is refused); the path."""
     directory = Path(directory)
     router = json.loads(role_config(directory, "router").read_text())
-    ca_pem = (ca_dir_of(directory) / "ca.crt").read_bytes()
+    chain = (directory / "router" / "router.crt").read_bytes()
+    ca_pem = chain[chain.rindex(b"-----BEGIN CERTIFICATE-----"):]  # the router's certificate, then the CA's
     password = secrets.token_urlsafe(24)
     passwords = _passwords(directory)
     passwords[user] = password
@@ -151,13 +192,16 @@ def issue(directory: Path, user: str) -> Path:
 
 
 def revoke(directory: Path, user: str) -> bool:
-    """Remove `user` from the router's dictionary and delete its file (refused when the router next starts);
-    False when there was no such user."""
+    """Remove `user` from the router's dictionary (and its rights) and delete its file (a running `dlo router`
+    starts again without it: refused at once); False when there was no such user."""
     directory = Path(directory)
     passwords = _passwords(directory)
     if passwords.pop(user, None) is None:
         return False
     _write_passwords(directory, passwords)
+    operators = operators_of(directory)
+    if operators.pop(user, None) is not None:
+        _write_router(directory, operators)
     path = role_config(directory, user)
     path.unlink(missing_ok=True)
     with contextlib.suppress(OSError):
@@ -167,12 +211,18 @@ def revoke(directory: Path, user: str) -> bool:
 
 def ensure_credentials(directory: Path, endpoint: str, hosts: list[str]) -> bool:
     """Make the credentials unless the folder has them already (for this endpoint: ValueError when they were
-    made for another one, whose certificate the clients would not accept); True when they were made now."""
-    if not all(role_config(directory, r).exists() for r in (*ROLES, "router")):
+    made for another one, whose certificate the clients would not accept); True when they were made now. A
+    service's or the supervisor's missing file is issued again (a revoked operator or viewer stays revoked), and
+    the router's rights are those of this version."""
+    if not role_config(directory, "router").exists():
         make_credentials(directory, endpoint, hosts)
         return True
     made_for = json.loads(role_config(directory, "router").read_text())["listen"]["endpoints"]
     if made_for != [endpoint]:
         raise ValueError(f"the credentials in {directory} were made for {', '.join(made_for)}, not {endpoint}: "
                          f"use that endpoint, another --run-dir, or delete the folder to make new ones")
+    for role in (*SERVICES, "supervisor"):
+        if not role_config(directory, role).exists():
+            issue(directory, role)
+    _write_router(directory, operators_of(directory))  # the rights of this version's table of keys
     return False

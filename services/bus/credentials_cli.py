@@ -1,5 +1,5 @@
 """`dlo credentials`: a secure stack's credentials made ahead (for Docker Compose; `dlo up --secure` makes its own),
-a role's password rotated, a user revoked."""
+operators added by name, a password rotated, a user revoked."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from services.bus.config import ca_dir_of, role_config_file
-from services.bus.credentials import ensure_credentials, issue, revoke as revoke_user
+from services.bus.credentials import add_operator as add_named_operator, ensure_credentials, issue, revoke as revoke_user
 from services.bus.exposure import host_of
 
 dir_option = click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path), required=True,
@@ -21,7 +21,8 @@ def credentials():
 
     Each role's folder (DIR/<role>/) is all its process needs: give each service its own folder alone (the compose
     file mounts it so; `dlo up --secure` shows each process only its own). The CA key stays in DIR-ca, which no
-    service needs. The router reads the passwords when it starts: after rotate or revoke, restart it.
+    service needs. A running `dlo router` notices a change within a second and starts again with it (clients
+    reconnect by themselves; a revoked one is refused).
     """
 
 
@@ -54,25 +55,45 @@ def _has_router(directory: Path) -> None:
 @dir_option
 @click.argument("role")
 def rotate(directory: Path, role: str):
-    """Give ROLE a new password (its zenoh.json5 is rewritten; the old one works until the router restarts).
+    """Give ROLE (or an operator added by name) a new password: its zenoh.json5 is rewritten, the old one refused.
 
     \b
     Example:  dlo credentials rotate --dir /srv/dlo/credentials vision
     """
     _has_router(directory)
-    click.echo(f"new password for {role}: {issue(directory, role)} (restart the router for it to take effect)")
+    click.echo(f"new password for {role}: {issue(directory, role)}")
 
 
 @credentials.command()
 @dir_option
 @click.argument("name")
 def revoke(directory: Path, name: str):
-    """Remove NAME (a role) from the router's passwords and delete its file: refused once the router restarts.
+    """Remove NAME (an operator added by name, or a role) from the router's passwords and rights and delete its
+    file: refused at its next connection (the router drops every connection as it starts again with the change).
 
     \b
-    Example:  dlo credentials revoke --dir /srv/dlo/credentials viewer
+    Example:  dlo credentials revoke --dir /srv/dlo/credentials alice
     """
     _has_router(directory)
     if not revoke_user(directory, name):
         raise click.ClickException(f"no user {name!r} in {directory}")
-    click.echo(f"revoked {name} (restart the router for it to take effect)")
+    click.echo(f"revoked {name}")
+
+
+@credentials.command("add-operator")
+@dir_option
+@click.argument("name")
+@click.option("--rig", "rigs", multiple=True, help="A rig NAME may act on and read (repeat; default: every rig).")
+def add_operator(directory: Path, name: str, rigs: tuple[str, ...]):
+    """Credentials of NAME's own: the operator's rights (goals, cancel, home, reset, clear; reading), on the
+    rigs given only. Hand NAME their DIR/NAME/zenoh.json5; revoke it by name.
+
+    \b
+    Example:  dlo credentials add-operator --dir /srv/dlo/credentials alice --rig cell-a
+    """
+    _has_router(directory)
+    try:
+        path = add_named_operator(directory, name, list(rigs) or ["*"])
+    except ValueError as e:
+        raise click.BadParameter(str(e)) from None
+    click.echo(f"operator {name} on {', '.join(rigs) or 'every rig'}: {path}")
