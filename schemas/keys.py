@@ -81,6 +81,11 @@ ALL_KEYS: tuple[Key, ...] = (
 )
 
 
+ACTING_KEYS: tuple[Key, ...] = (ROBOT_COMMAND, ROBOT_STATE, FEATURES_TWIN, FEATURES_VISION, GOAL, GOAL_CANCEL,
+                                ROBOT_HOME, ROBOT_RESET)
+"""What a running loop acts on: `dlo replay play` puts none of them onto a running rig unless told so by name."""
+
+
 def health_key(service: str, rig: str = DEFAULT_RIG) -> str:
     return f"dlo/{rig}/health/{service}"
 

@@ -227,3 +227,28 @@ def test_record_report_has_a_row_per_goal_with_its_faults_and_latencies(tmp_path
     # a recording older than the tick inputs cannot be re-run, and says why
     old = dlo("replay", "rerun", str(path))
     assert old.returncode == 2 and "ControllerStatus.inputs" in old.stderr, old.stdout + old.stderr
+
+
+def test_replay_play_onto_a_running_rig_refuses_what_its_loop_acts_on_unless_named(tmp_path, router):
+    _write(tmp_path / "rec.mcap", [(keys.ROBOT_COMMAND, 0.0, _command(1, "g", [0.01] + [0.0] * 5)),
+                                   (keys.CONTROLLER_STATUS, 0.1, _status("g", 1, 0.001, 0.1))])
+    got: list[str] = []
+    with zenoh.open(BusConfig(connect=[router]).zenoh_config()) as session:
+        session.declare_subscriber("dlo/sim/**", lambda s: got.append(str(s.key_expr)))
+        token = session.liveliness().declare_token("dlo/sim/alive/robot_io")  # rig sim runs
+        play = lambda *a: dlo("replay", "play", str(tmp_path / "rec.mcap"), "--rate", "0", *a, endpoint=router)  # noqa: E731
+        refused = play()
+        assert refused.returncode == 2, refused.stdout + refused.stderr
+        assert "rig sim is running" in refused.stderr and "dlo/sim/robot/command" in refused.stderr
+        assert "controller/status" not in refused.stderr
+        other = play("--rig", "bench")  # a rig of its own
+        status_only = play("--topics", "controller/**")
+        assert wait_until(lambda: "dlo/sim/controller/status" in got, 5)
+        assert "dlo/sim/robot/command" not in got  # nothing of the refused play was put
+        named = play("--allow", "robot/command")
+        assert wait_until(lambda: "dlo/sim/robot/command" in got, 5)
+        token.undeclare()
+        assert wait_until(lambda: not list(session.liveliness().get("dlo/sim/alive/robot_io", timeout=1.0)), 5)
+        assert play("--topics", "robot/**").returncode == 0  # nothing runs there now
+    for done in (other, status_only, named):
+        assert done.returncode == 0, done.stdout + done.stderr

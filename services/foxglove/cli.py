@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 from pathlib import Path
 
@@ -25,8 +26,24 @@ def foxglove():
     """
 
 
+def viewer_of(bus_config):
+    """In a secure stack (a tls/ endpoint) without --bus-config: the stack's viewer credentials that `dlo up
+    --secure` made for this endpoint, or UsageError."""
+    from services.bus.config import BusConfig, role_config_file
+    from services.launcher.stack import default_run_dir
+
+    endpoint = bus_config.connect[0]
+    viewer = role_config_file(default_run_dir(endpoint, bus_config.rig) / "credentials", "viewer")
+    if not viewer.exists():
+        raise click.UsageError(f"{endpoint} is a secure stack's: give the bridge its viewer's credentials, "
+                               f"--bus-config RUN_DIR/credentials/viewer/zenoh.json5 (none at {viewer})")
+    return BusConfig.from_file(viewer, connect=[endpoint], rig=bus_config.rig)
+
+
 @foxglove.command("bridge")
-@click.option("--host", default="127.0.0.1", show_default=True, help="Address the WebSocket server listens on.")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address the WebSocket server listens on (loopback: this machine only; the server asks nobody "
+                   "who they are, so anyone who reaches another address sees the whole rig).")
 @click.option("--port", type=int, default=8765, show_default=True, help="Its port (Foxglove's default).")
 @features_option
 @bus_options
@@ -35,19 +52,28 @@ def bridge_command(host, port, features, bus_config):
 
     Every message on dlo/<rig>/** becomes a message on a channel of the same name (JSON, with its JSON
     Schema); each feature sample also updates dlo/<rig>/foxglove/scene, the 3D view of the shape against the
-    goal. In the app: Open connection, Foxglove WebSocket, ws://HOST:PORT.
+    goal. In the app: Open connection, Foxglove WebSocket, ws://HOST:PORT. On a secure stack it joins as the
+    viewer (it only reads): --bus-config RUN_DIR/credentials/viewer/zenoh.json5, or nothing on this machine,
+    where the one `dlo up --secure` made for the --connect endpoint is used.
 
     \b
     Examples:
       dlo foxglove bridge                               then ws://127.0.0.1:8765 in the app
-      dlo foxglove bridge --host 0.0.0.0 --port 8766    reachable from other machines
+      dlo foxglove bridge --connect tls/127.0.0.1:7447  a secure stack of this machine, as its viewer
+      dlo foxglove bridge --host 0.0.0.0 --port 8766    reachable from other machines (and by anyone there)
     """
     import foxglove as fg
 
+    from services.bus.exposure import host_of, is_loopback
     from services.bus.lifecycle import run_service, setup_logging
     from services.foxglove.channels import FoxgloveFeed
 
+    if bus_config.zenoh_file is None and bus_config.connect[0].startswith("tls/"):
+        bus_config = viewer_of(bus_config)
     setup_logging()
+    if not is_loopback(host_of(f"tcp/{host}:{port}")):
+        logging.getLogger("dlo.foxglove").warning("serving the rig, unauthenticated, to anyone who reaches %s:%d",
+                                                  host, port)
     context = fg.Context()
     feed = FoxgloveFeed(context, features)
     lock = threading.Lock()
@@ -56,7 +82,7 @@ def bridge_command(host, port, features, bus_config):
     except Exception as e:  # noqa: BLE001 - the SDK raises its own error for a busy port
         raise click.ClickException(f"cannot listen on {host}:{port}: {e}") from None
     try:
-        with run_service("foxglove", bus_config) as svc:
+        with run_service("foxglove", bus_config, announce=False) as svc:  # a viewer: no token, no health
             def on_sample(sample) -> None:
                 with lock:
                     try:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from schemas.keys import DEFAULT_RIG
+from schemas.keys import ACTING_KEYS, DEFAULT_RIG, SERVICES
 from services.options import bus_options, given
 
 EXIT_SAME, EXIT_DIFFERS, EXIT_NOT_RERUNNABLE = 0, 1, 2
@@ -35,9 +35,13 @@ def replay():
               help="Zenoh key expression of the recorded keys to put, e.g. 'robot/**' or 'features/*' (under any "
                    "rig), or a full one such as dlo/sim/robot/state.")
 @click.option("--loop", is_flag=True, help="Start again at the end, until Ctrl-C.")
+@click.option("--allow", "allowed", multiple=True, metavar="KEY",
+              type=click.Choice([k.suffix for k in ACTING_KEYS]),
+              help="Put this key onto a running rig all the same (repeat): otherwise commands, states, features, "
+                   "goals, home and reset are refused there.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
 @bus_options(default_mode="client")
-def play_command(paths, rate, pattern, loop, quiet, bus_config):
+def play_command(paths, rate, pattern, loop, allowed, quiet, bus_config):
     """Put the recorded messages back onto the bus with their recorded timing (like `ros2 bag play`).
 
     The keys keep their recorded rig unless --rig (or DLO_RIG) is given: then dlo/<recorded>/... goes out as
@@ -45,6 +49,10 @@ def play_command(paths, rate, pattern, loop, quiet, bus_config):
     byte for byte as recorded (invalid ones as they were received, on their key), never dropped: a
     subscriber gets every message of the chosen topics, in order. Liveliness tokens and queries are not
     replayed. Prints the messages put per key.
+
+    Onto a rig that runs (a service's liveliness token, alive/robot_io for one, is on the bus) it refuses, before putting anything,
+    to put what the loop there acts on (robot/command, robot/state, features/*, goal, goal/cancel,
+    robot/home, robot/reset) unless each is named with --allow; use --rig for a rig of its own, or --topics.
 
     \b
     Examples:
@@ -54,7 +62,7 @@ def play_command(paths, rate, pattern, loop, quiet, bus_config):
     """
     from services.bus.lifecycle import stop_on_signals
     from services.bus.operator import open_session
-    from services.replay.play import PlayPlan, key_pattern, play
+    from services.replay.play import PlayPlan, key_pattern, planned_keys, play, refused_on_live, rig_of
 
     if rate < 0:
         raise click.BadParameter("must be 0 or more", param_hint="--rate")
@@ -72,6 +80,14 @@ def play_command(paths, rate, pattern, loop, quiet, bus_config):
     except Exception as e:  # noqa: BLE001 - zenoh raises its own error for a malformed expression
         raise click.BadParameter(f"not a key expression: {e}", param_hint="--topics") from None
     with stop_on_signals(stop), open_session(bus_config) as session:
+        tokens = [str(r.ok.key_expr) for r in session.liveliness().get("dlo/*/alive/*", timeout=2.0) if r.ok is not None]
+        live = {rig_of(t) for t in tokens if t.rsplit("/", 1)[-1] in SERVICES}
+        refused = refused_on_live(planned_keys(paths, plan), live, set(allowed))
+        if refused:
+            click.echo(f"refusing to play: rig {', '.join(sorted({rig_of(k) for k in refused}))} is running, and "
+                       f"this would put {', '.join(refused)} there. Play it under a rig of its own (--rig), leave "
+                       f"those keys out (--topics), or name each one to put all the same (--allow KEY)", err=True)
+            sys.exit(2)
         counts = play(session, list(paths), plan, stop, progress)
     if not quiet and put[0] >= 1000:
         click.echo(err=True)

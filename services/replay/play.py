@@ -6,6 +6,10 @@
 The payloads go out as recorded (the JSON bytes), under `plan.rig` if given (dlo/<recorded rig>/... becomes
 dlo/<rig>/...); a payload the recorder kept as invalid (topic invalid/<key>) goes out as the bytes it
 received, on its key. Every put blocks rather than drops, so a subscriber gets every message, in order.
+
+Onto a rig that is running (a service's liveliness token is there), the keys its loop acts on (commands,
+states, features, goals, home, reset: schemas.keys.ACTING_KEYS) are refused unless allowed by name
+(`refused_on_live`): a recording played by mistake must not move a robot or steer a controller.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import Iterable, Iterator
 
 import zenoh
 
+from schemas.keys import ACTING_KEYS
 from services.recorder.reader import Repeats, unique_messages
 from services.recorder.records import INVALID_PREFIX
 
@@ -47,6 +52,24 @@ def on_rig(key: str, rig: str | None) -> str:
     if rig is None or len(parts) < 3 or parts[0] != "dlo":
         return key
     return f"dlo/{rig}/{parts[2]}"
+
+
+def rig_of(key: str) -> str | None:
+    parts = key.split("/", 2)
+    return parts[1] if len(parts) == 3 and parts[0] == "dlo" else None
+
+
+def refused_on_live(keys: set[str], live_rigs: set[str], allowed: set[str]) -> list[str]:
+    """Of the keys to be put, those a running rig's loop acts on (on a rig of `live_rigs`, a suffix of
+    ACTING_KEYS) and not `allowed` (by suffix, e.g. robot/command), sorted."""
+    acting = {k.suffix for k in ACTING_KEYS}
+    return sorted(k for k in keys if rig_of(k) in live_rigs and k.split("/", 2)[2] in acting - allowed)
+
+
+def planned_keys(paths: Iterable[str | Path], plan: PlayPlan) -> set[str]:
+    """The keys a play of `paths` with `plan` puts on."""
+    wanted = key_pattern(plan.pattern)
+    return {on_rig(topic, plan.rig) for topic, _, _ in recorded_puts(paths) if wanted.intersects(zenoh.KeyExpr(topic))}
 
 
 def recorded_puts(paths: Iterable[str | Path]) -> Iterator[tuple[str, int, bytes]]:
