@@ -61,6 +61,8 @@ def rotate(directory: Path, role: str):
     Example:  dlo credentials rotate --dir /srv/dlo/credentials vision
     """
     _has_router(directory)
+    if not role_config_file(directory, role).exists():
+        raise click.ClickException(f"no user {role!r} in {directory} (an operator of their own: add-operator)")
     click.echo(f"new password for {role}: {issue(directory, role)}")
 
 
