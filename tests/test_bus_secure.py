@@ -4,6 +4,7 @@ nobody without credentials gets in, and only the controller moves the robot (rob
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import stat
 import subprocess
@@ -16,11 +17,12 @@ import zenoh
 import ur5_fake
 from conftest import ROOT, dlo_process, stop_process, wait_until
 from schemas import keys
-from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotRequest, VelocityCommand
+from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotFault, RobotRequest, VelocityCommand
 from schemas.tasks import task_spec
-from secure_bus import flush, open_raw, secure_router
+from secure_bus import flush, fresh_credentials, open_raw, secure_router
 from services.bus import Bus, BusConfig
 from services.bus.acl import ROLES
+from services.bus.config import ca_dir_of
 from services.bus.exposure import exposure_refusal
 from services.robot_io.service import ServiceConfig, serve
 from services.robot_io.ur5.backend import UR5Robot
@@ -155,13 +157,33 @@ def test_the_credentials_files_are_private_and_complete(stack):
         mode = stat.S_IMODE(os.stat(sec.file(role)).st_mode)
         assert mode == 0o600, (role, oct(mode))
         zenoh.Config.from_file(str(sec.file(role)))  # a complete configuration Zenoh loads
-    for secret in ("router/router.key", "router/passwords.txt", "ca/ca.key"):
-        assert stat.S_IMODE(os.stat(sec.credentials / secret).st_mode) == 0o600
+    for secret in (sec.credentials / "router/router.key", sec.credentials / "router/passwords.txt",
+                   ca_dir_of(sec.credentials) / "ca.key"):
+        assert stat.S_IMODE(os.stat(secret).st_mode) == 0o600
+    assert not (sec.credentials / "ca").exists()  # the CA is not beside the roles' folders
+    for folder in (sec.credentials, *(sec.credentials / r for r in (*ROLES, "router")), ca_dir_of(sec.credentials)):
+        assert stat.S_IMODE(os.stat(folder).st_mode) == 0o700, folder
     for role in ROLES:
         cfg = BusConfig.from_file(sec.file(role))
         assert cfg.mode == "client" and cfg.connect == [sec.endpoint]
     with pytest.raises(ValueError, match="client mode"):
         BusConfig.from_file(sec.file("viewer"), mode="peer")
+
+
+def test_a_revoked_user_and_a_rotated_password_are_refused_once_the_router_restarts(tmp_path):
+    credentials = tmp_path / "credentials"
+    endpoint = fresh_credentials(credentials)
+    old_operator = json.loads((credentials / "operator" / "zenoh.json5").read_text())
+    old_viewer = json.loads((credentials / "viewer" / "zenoh.json5").read_text())  # a copy kept by whoever had it
+    for args in (("revoke", "viewer"), ("rotate", "operator")):
+        done = subprocess.run([sys.executable, "-m", "services.cli", "credentials", args[0], "--dir", str(credentials),
+                               args[1]], cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert "password" not in done.stdout.lower().replace("new password for", "")
+    assert not (credentials / "viewer").exists()
+    with secure_router(credentials, endpoint) as sec:
+        assert refused(old_viewer) and refused(old_operator)
+        assert not refused(sec.config("operator")) and not refused(sec.config("controller"))
 
 
 def test_secure_by_default_off_loopback():
@@ -284,3 +306,110 @@ def test_only_the_operator_resets_or_homes_the_robot(stack, role):
         operator.put("dlo/sim/robot/reset", RobotRequest(request_id=f"probe-{role}").to_json_bytes())
         assert wait_until(lambda: any(r.request_id == f"probe-{role}" for r in responses), 10)  # robot_io listens
     assert not [r for r in responses if r.request_id == f"by-{role}"]
+
+
+def live_tokens(session: zenoh.Session) -> set[str]:
+    return {str(r.ok.key_expr) for r in session.liveliness().get("dlo/sim/alive/**", timeout=2.0) if r.ok is not None}
+
+
+@pytest.mark.parametrize("role", ["vision", "recorder", "estimator"])
+def test_a_service_holds_only_its_own_liveliness_token(stack, role):
+    sec, _ = stack
+    others = [s for s in ("controller", "robot_io", "estimator", "vision", "recorder") if s != role]
+    with open_raw(sec.config(role)) as intruder, open_raw(sec.config("viewer")) as viewer:
+        before = live_tokens(viewer)
+        tokens = [intruder.liveliness().declare_token(f"dlo/sim/alive/{name}") for name in others]
+        own = intruder.liveliness().declare_token(f"dlo/sim/alive/{role}")
+        flush(intruder)
+        assert wait_until(lambda: f"dlo/sim/alive/{role}" in live_tokens(viewer), 5)  # its own is seen
+        assert live_tokens(viewer) - {f"dlo/sim/alive/{role}"} == before  # the forged ones are not
+        for t in (*tokens, own):
+            t.undeclare()
+
+
+def test_a_service_puts_only_its_own_health_and_the_operator_not_the_controllers_answers(stack):
+    sec, _ = stack
+    seen: list[str] = []
+    with open_raw(sec.config("viewer")) as viewer, open_raw(sec.config("recorder")) as recorder, \
+            open_raw(sec.config("operator")) as operator:
+        viewer.declare_subscriber("dlo/sim/**", lambda s: seen.append(f"{s.key_expr} {s.payload.to_string()}"))
+        flush(viewer)
+        recorder.put("dlo/sim/health/robot_io", '{"service":"robot_io","state":"running","detail":"forged"}')
+        for key in ("goal/outcome", "goal/response"):
+            operator.put(f"dlo/sim/{key}", '{"goal_id":"forged","success":true,"accepted":true,"result":"succeeded"}')
+        flush(recorder)
+        flush(operator)
+        recorder.put("dlo/sim/health/recorder", '{"service":"recorder","state":"running","detail":"probe"}')
+        operator.put("dlo/sim/goal/cancel", '{"goal_id":"probe"}')
+        assert wait_until(lambda: any("probe" in s and "health/recorder" in s for s in seen)
+                          and any("goal/cancel" in s for s in seen), 5)
+    assert not [s for s in seen if "forged" in s], seen
+
+
+def test_a_late_subscriber_gets_the_publishers_history_on_a_secure_bus(stack):
+    """Zenoh's advanced publisher and subscriber keys (…/@adv/…) are granted: history reaches a late joiner."""
+    sec, _ = stack
+    got: list[int] = []
+    with contextlib.ExitStack() as es:
+        publisher = Bus(es.enter_context(zenoh.open(BusConfig.from_file(sec.file("robot_io"), rig="hist").zenoh_config())),
+                        "hist")
+        es.callback(publisher.undeclare_all)
+        pub = publisher.publisher(keys.ROBOT_FAULT)
+        for i in range(5):
+            pub.put(RobotFault(backend="twin", fault=f"f{i}"))
+        late = Bus(es.enter_context(zenoh.open(BusConfig.from_file(sec.file("recorder"), rig="hist").zenoh_config())),
+                   "hist")
+        es.callback(late.undeclare_all)
+        late.subscribe_history("dlo/hist/**", lambda s: got.append(s.payload.to_string()), lambda miss: None)
+        assert wait_until(lambda: len(got) == 5, 10), got
+
+
+def test_a_command_numbered_10_18_does_not_lock_out_the_controllers_own(stack):
+    sec, watch = stack
+    with open_raw(sec.config("controller")) as controller:
+        def put(seq: int, goal_id: str) -> None:
+            controller.put("dlo/sim/robot/command", VelocityCommand(task="2d", seq=seq, goal_id=goal_id,
+                                                                    r_dot=[0.0] * 6).to_json_bytes())
+        put(700, "running")
+        assert wait_until(lambda: watch.commanded(700), 10)
+        put(10**18, "lock")  # another goal's number: not the running goal's business
+        put(10**18 - 1, "running")  # the running goal's own, leaping: refused
+        put(701, "running")
+        assert wait_until(lambda: watch.commanded(701), 10)  # the controller's own is applied
+    assert not watch.commanded(10**18 - 1)
+
+
+def test_operators_by_name_act_on_their_own_rig_only_and_a_revoked_one_is_refused_at_once(tmp_path):
+    credentials = tmp_path / "credentials"
+    endpoint = fresh_credentials(credentials)
+    dlo_cli = lambda *args: subprocess.run([sys.executable, "-m", "services.cli", "credentials", *args, "--dir",  # noqa: E731
+                                            str(credentials)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    for name, rig in (("alice", "cell-a"), ("bob", "cell-b")):
+        made = dlo_cli("add-operator", name, "--rig", rig)
+        assert made.returncode == 0 and f"operator {name} on {rig}" in made.stdout, made.stdout + made.stderr
+    assert dlo_cli("add-operator", "viewer").returncode != 0  # a role's name is not an operator's
+    seen: list[str] = []
+    with secure_router(credentials, endpoint) as sec, open_raw(sec.config("viewer")) as viewer:
+        viewer.declare_subscriber("dlo/**", lambda s: seen.append(str(s.key_expr)))
+        alice = open_raw(sec.config("alice"))
+        try:
+            peeked: list[str] = []
+            alice.declare_subscriber("dlo/cell-b/**", lambda s: peeked.append(str(s.key_expr)))
+            flush(alice)
+            alice.put("dlo/cell-b/robot/reset", b'{"request_id": "from-a"}')  # another rig's
+            alice.put("dlo/cell-a/goal/outcome", b'{"goal_id": "x"}')  # the controller's answer
+            with open_raw(sec.config("bob")) as bob:
+                bob.put("dlo/cell-b/robot/home", b'{"request_id": "probe"}')
+                flush(bob)
+            alice.put("dlo/cell-a/robot/reset", b'{"request_id": "probe"}')
+            flush(alice)
+            assert wait_until(lambda: {"dlo/cell-b/robot/home", "dlo/cell-a/robot/reset"} <= set(seen), 5)
+            assert "dlo/cell-b/robot/reset" not in seen and "dlo/cell-a/goal/outcome" not in seen, seen
+            assert "dlo/cell-b/robot/home" not in peeked  # nor may she read rig B (her own put she sees locally)
+            revoked = sec.config("alice")
+            done = dlo_cli("revoke", "alice")
+            assert done.returncode == 0 and "revoked alice" in done.stdout, done.stdout + done.stderr
+            assert wait_until(lambda: refused(revoked), 10)  # the router started again without her
+            assert not refused(sec.config("bob")) and not refused(sec.config("operator"))
+        finally:
+            alice.close()

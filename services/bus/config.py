@@ -13,6 +13,10 @@ from pydantic import BaseModel, Field, model_validator
 from schemas.keys import DEFAULT_RIG
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+"""What a session accepts in one message, bytes (Zenoh's default is 1 GiB): more than any message may be (a
+camera frame: 48 MB), and a larger one is dropped while it is reassembled, before anything reads it."""
+MAX_MESSAGE_SETTING = "transport/link/rx/max_message_size"
 SECURE_CONFIG_NAME = "zenoh.json5"
 
 
@@ -21,11 +25,22 @@ def role_config_file(credentials: Path, role: str) -> Path:
     return Path(credentials) / role / SECURE_CONFIG_NAME
 
 
+def ca_dir_of(credentials: Path) -> Path:
+    """Where the CA of a credentials folder is kept: DIR-ca, beside DIR (never inside what a service is shown)."""
+    credentials = Path(credentials)
+    return credentials.with_name(credentials.name + "-ca")
+
+
+FILE_SETTINGS = ("transport/link/tls/listen_certificate", "transport/link/tls/listen_private_key",
+                 "transport/auth/usrpwd/dictionary_file")
+"""Settings of a Zenoh file that name files: relative ones are relative to the file's own folder."""
+
+
 def stack_role_file() -> Path | None:
-    """In a secure stack the launcher sets DLO_CREDENTIALS (the folder) and DLO_ROLE (this process's role):
-    the role's configuration file then; None outside one."""
-    credentials, role = os.environ.get("DLO_CREDENTIALS"), os.environ.get("DLO_ROLE")
-    return role_config_file(Path(credentials), role) if credentials and role else None
+    """In a secure stack the launcher (or the compose file) sets DLO_CREDENTIALS to this process's own role folder,
+    which holds its zenoh.json5: that file then; None outside one."""
+    credentials = os.environ.get("DLO_CREDENTIALS")
+    return Path(credentials) / SECURE_CONFIG_NAME if credentials else None
 
 
 def connect_from_env() -> str:
@@ -59,6 +74,10 @@ class BusConfig(BaseModel):
     def zenoh_config(self) -> zenoh.Config:
         if self.zenoh_file is not None:
             cfg = zenoh.Config.from_file(str(self.zenoh_file))
+            for setting in FILE_SETTINGS:
+                named = json.loads(cfg.get_json(setting))
+                if isinstance(named, str) and not Path(named).is_absolute():
+                    cfg.insert_json5(setting, json.dumps(str(Path(self.zenoh_file).resolve().parent / named)))
             for path, value in (("connect/endpoints", self.connect if self.mode != "router" else None),
                                 ("listen/endpoints", self.listen or None)):
                 if value:
@@ -73,6 +92,7 @@ class BusConfig(BaseModel):
             cfg.insert_json5("listen/endpoints", json.dumps(listen))
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         cfg.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        cfg.insert_json5(MAX_MESSAGE_SETTING, json.dumps(MAX_MESSAGE_BYTES))
         if self.mode == "client":
             cfg.insert_json5("connect/timeout_ms", json.dumps(self.connect_timeout_ms))
         for path, value in self.extra_json5.items():
