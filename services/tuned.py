@@ -35,11 +35,11 @@ def controller_settings(task: str) -> dict:
 
 
 SPATIAL_LIMITS = {"twist": {"enabled": True}, "stretch": {"enabled": True}, "approach": {"first_above_m": 0.5},
-                  "stuck": {"min_time_left_s": 6.0, "above_tolerance": 2.0}}
+                  "stuck": {"min_time_left_s": 6.0}}
 """3D goals in sequence (chosen on the tuning objects random-5005 and random-5024, 60 goals each, in
 sequence; results/tuning/README.md): eq. 13 neither winds the object past 2.5 rad of twist nor stretches it
 past the rig's separation, the approach unwinds it and opens any goal over 50 cm away, and no recovery starts
-within 10 cm of the goal or with under 6 s of the budget left."""
+with under 6 s of the budget left."""
 
 
 def online_settings(task: str) -> dict:
