@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "goals": "services.robot_io.cli:goals",
     "collect": "services.robot_io.cli:collect",
     "robot": "services.robot_io.ur5.cli:robot",
+    "ur-sim": "services.ur_sim.cli:ur_sim",
     "train": "services.estimator.cli:train",
     "train-fkm": "services.estimator.cli:train_fkm",
     "train-sac": "services.experiment.cli:train_sac_command",
