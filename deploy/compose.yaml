@@ -18,6 +18,8 @@
 #   DLO_REALTIME    1: robot_io, estimator and controller ask for SCHED_FIFO and (4+ cores) a core each; in Docker
 #                   that needs `cap_add: [SYS_NICE]` and `ulimits: {rtprio: 99}` on those services
 #   DLO_CAMERAS     1 | 2 (3d, vision: front and side views)
+#   DLO_BACKEND     twin | ur5                             DLO_UR_SIM       ur5: `dlo ur-sim` stand-ins HOST[,HOST]
+#   DLO_UR_SIM_HOST_0, _1  the stand-ins' addresses (default 127.0.0.2, 127.0.0.3)
 #
 #   DLO_CREDENTIALS a secure stack's credentials folder (`dlo up --secure` makes it): every service then loads
 #                   DLO_CREDENTIALS/<DLO_ROLE>/zenoh.json5 (TLS, its role's password) and is a client of the router
@@ -70,14 +72,40 @@ services:
     stop_grace_period: 10s
     x-dlo: {ready: alive, on_failure: restart, max_restarts: 3, restart_window_s: 60}
 
+  # DLO_BACKEND=ur5 with DLO_UR_SIM=HOST[,HOST] (`dlo up --robot ur-sim`): the real ur-rtde and the UR5 backend
+  # against the ur_sim_* stand-ins, the twin playing the object (its ends follow the arms' measured poses)
   robot_io:
     <<: *dlo-image
-    environment: {<<: *dlo-env, DLO_ROLE: robot_io}
-    command: ["dlo", "robot-io", "--backend", "twin", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
+    environment: {<<: *dlo-env, DLO_ROLE: robot_io, DLO_UR_SIM: "${DLO_UR_SIM:-}"}
+    command: ["dlo", "robot-io", "--backend", "${DLO_BACKEND:-twin}", "--task", "${DLO_TASK:-2d}", "--clock", "${DLO_CLOCK:-wall}",
               "--dlo", "${DLO_DLO:-test}", "${DLO_CAMERA_FLAG:---no-camera}", "--cameras", "${DLO_CAMERAS:-1}"]
-    depends_on: [router, recorder]
+    depends_on:
+      router: {condition: service_started}
+      recorder: {condition: service_started}
+      ur_sim_0: {condition: service_started, required: false}
+      ur_sim_1: {condition: service_started, required: false}
     restart: "no"
     x-dlo: {ready: alive, on_failure: stop}
+
+  # UR controller stand-ins (profiles ur-sim, ur-sim-2: `dlo up --robot ur-sim` enables one per driven end),
+  # each on UR's fixed ports of its own loopback address: local processes only (containers do not share 127.0.0.x)
+  ur_sim_0:
+    <<: *dlo-image
+    command: ["dlo", "ur-sim", "--host", "${DLO_UR_SIM_HOST_0:-127.0.0.2}", "--task", "${DLO_TASK:-2d}", "--arm", "0",
+              "--dlo", "${DLO_DLO:-test}"]
+    environment: {DLO_REALTIME: "${DLO_REALTIME:-}"}
+    profiles: [ur-sim]
+    restart: "no"
+    x-dlo: {ready: tcp, address: "${DLO_UR_SIM_HOST_0:-127.0.0.2}:30004", on_failure: stop}
+
+  ur_sim_1:
+    <<: *dlo-image
+    command: ["dlo", "ur-sim", "--host", "${DLO_UR_SIM_HOST_1:-127.0.0.3}", "--task", "${DLO_TASK:-2d}", "--arm", "1",
+              "--dlo", "${DLO_DLO:-test}"]
+    environment: {DLO_REALTIME: "${DLO_REALTIME:-}"}
+    profiles: [ur-sim-2]
+    restart: "no"
+    x-dlo: {ready: tcp, address: "${DLO_UR_SIM_HOST_1:-127.0.0.3}:30004", on_failure: stop}
 
   # In lockstep every state gets a frame (camera at 10 Hz of sim time) and every frame an answer with its
   # step, valid or not: the controller waits for the features of the step it is at.

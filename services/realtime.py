@@ -72,7 +72,9 @@ def enter_realtime(role: str, cfg: Realtime | None = None) -> list[str]:
     said = []
     cpus = os.sched_getaffinity(0)
     core = loop_core(role, cpus)
-    if core is None:
+    if role not in LOOP_ROLES:  # a process beside the loop (a `dlo ur-sim` controller): the priority alone
+        pass
+    elif core is None:
         said.append(f"{len(cpus)} core{'s' * (len(cpus) != 1)}: too few for one per loop process and one for the "
                     f"rest (needs {len(LOOP_ROLES) + 1}); sharing them")
     else:

@@ -52,6 +52,26 @@ def test_the_shipped_compose_file_describes_the_stack():
     assert all(p.environment["DLO_REALTIME"] == "1" for p in load_plan(DEFAULT_COMPOSE, {**env, "DLO_REALTIME": "1"}))
 
 
+def test_the_ur_sim_profile_starts_a_stand_in_per_driven_end_before_robot_io():
+    from services.launcher.stack import StackError, robot_variables
+
+    variables = robot_variables("ur-sim", "real2d", "wall")
+    assert variables["profiles"] == "ur-sim" and variables["ur_sim"] == "127.0.0.2" and variables["backend"] == "ur5"
+    assert robot_variables("ur-sim", "3d", "wall")["ur_sim"] == "127.0.0.2,127.0.0.3"
+    with pytest.raises(StackError, match="wall time"):
+        robot_variables("ur-sim", "2d", "sim")
+    env = {"DLO_TASK": "3d", "COMPOSE_PROFILES": "ur-sim,ur-sim-2", "DLO_BACKEND": "ur5", "DLO_UR_SIM": "127.9.9.2,127.9.9.3",
+           "DLO_UR_SIM_HOST_0": "127.9.9.2", "DLO_UR_SIM_HOST_1": "127.9.9.3"}
+    by = {p.name: p for p in load_plan(DEFAULT_COMPOSE, env)}
+    names = list(by)
+    assert names.index("ur_sim_0") < names.index("robot_io") and names.index("ur_sim_1") < names.index("robot_io")
+    assert by["ur_sim_1"].supervision.ready == "tcp" and by["ur_sim_1"].supervision.address == "127.9.9.3:30004"
+    assert by["robot_io"].command[2:4] == ["--backend", "ur5"] and by["robot_io"].environment["DLO_UR_SIM"] == env["DLO_UR_SIM"]
+    # without the profiles the stand-ins are not started, and robot_io does not wait for them (required: false)
+    twin = {p.name: p for p in load_plan(DEFAULT_COMPOSE, {"DLO_TASK": "2d"})}
+    assert "ur_sim_0" not in twin and twin["robot_io"].depends_on == ["router", "recorder"]
+
+
 def test_dependency_order_and_cycles(tmp_path):
     f = tmp_path / "c.yaml"
     f.write_text("services:\n  b: {command: [x], depends_on: [a]}\n  a: {command: [y]}\n")

@@ -150,3 +150,23 @@ def test_rtde_recipes_pack_and_unpack():
     assert taken.types == ("IN_USE",) and not taken.valid
     buffer = bytearray(rtde.package(ord("V"), b"\x00\x02") + rtde.package(ord("S"))[:2])
     assert rtde.split_packages(buffer) == [(ord("V"), b"\x00\x02")] and len(buffer) == 2
+
+
+@pytest.mark.parametrize("task", ["real2d", "2d", "3d"])
+def test_the_stand_in_rig_holds_the_twins_ends_at_its_start(task):
+    from schemas.tasks import task_spec
+    from services.robot_io.ur5.frames import moving_ends, tcp_pose_to_end_pose
+    from services.ur_sim.rig import TCP_FROM_END_ROTVEC, start_pose, stand_in, table_file, twin_config
+
+    twin = twin_config(task)
+    pos, quat = start_pose(twin)
+    table = table_file(task, twin)
+    for arm, end in enumerate(moving_ends(task_spec(task))):
+        config, tcp = stand_in(task, arm, twin)
+        model = ArmModel(config)
+        model.place(tcp)  # reachable, within the joint limits, above the table plane
+        assert model.pose_within_safety_limits(model.tcp_pose)
+        end_pos, end_quat = tcp_pose_to_end_pose(model.tcp_pose, table.arms[arm].base_from_table, TCP_FROM_END_ROTVEC)
+        np.testing.assert_allclose(end_pos, pos[end], atol=1e-5)
+        assert abs(abs(float(np.dot(end_quat, quat[end]))) - 1.0) < 1e-6
+    assert [f.end for f in table.fixed_ends] == ([1] if task == "real2d" else [])

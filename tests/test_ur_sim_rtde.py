@@ -58,6 +58,7 @@ def test_speedl_moves_the_tcp_with_its_acceleration_and_speedstop_stops_it(arm):
     assert moved[0] > 0.015 and abs(moved[1]) < 1e-3 and abs(moved[2]) < 1e-3
     assert control.speedStop(5.0)  # a "done" command: waits for the script's 2, then clears
     assert wait_until(lambda: sim.status()["tcp_speed_m_s"] == 0.0, 0.5)
+    assert wait_until(lambda: not any(receive.getActualTCPSpeed()), 0.5)  # the stream has caught up
     stopped = receive.getActualTCPPose()
     time.sleep(0.1)
     assert receive.getActualTCPPose() == stopped

@@ -17,8 +17,8 @@ import click
 from schemas.keys import DEFAULT_RIG
 from services.bus import BusConfig
 from services.launcher.compose import DEFAULT_COMPOSE
-from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, security_variables,
-                                    start_detached, stop_stack)
+from services.launcher.stack import (StackError, default_run_dir, features_variables, make_plan, robot_variables,
+                                    security_variables, start_detached, stop_stack)
 from services.launcher.supervisor import ROOT, Supervisor
 from services.options import bus_options, check_twin_cameras
 
@@ -63,13 +63,17 @@ def print_state(state: dict) -> None:
               help="Give robot_io, the estimator and the controller real-time scheduling (SCHED_FIFO) and, with 4+ "
                    "cores, a core each (the other services keep to the rest); each one's log says what the system "
                    "allowed (`grep realtime RUN_DIR/logs/*.log`).")
+@click.option("--robot", type=click.Choice(["twin", "ur-sim"]), default="twin", show_default=True,
+              help="ur-sim: the real-arm path without an arm: a `dlo ur-sim` UR controller stand-in per end the task "
+                   "drives (DLO_UR_SIM_HOST_0/_1, default 127.0.0.2/.3), robot_io's UR5 backend on them through the "
+                   "real ur-rtde, the twin playing the object and its camera (wall clock only).")
 @features_option
 @cameras_option
 @compose_option
 @run_dir_option
 @bus_options
-def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, features_source, cameras,
-       compose_path, run_dir, bus_config: BusConfig):
+def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecure, realtime, robot, features_source,
+       cameras, compose_path, run_dir, bus_config: BusConfig):
     """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with
     --features vision).
 
@@ -84,6 +88,7 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
       dlo up --task 2d --features vision               the controller follows the camera, not ground truth
       dlo up --task 3d --features vision --cameras 2   two cameras, fused
       dlo up --task 2d --realtime                      the loop at real-time priority (see its logs)
+      dlo up --task 3d --robot ur-sim                  two UR stand-ins, the UR5 backend, the real ur-rtde
       dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
       dlo up --secure --connect tls/10.0.0.5:7447      TLS, passwords and access control per role
       dlo down                                         (with the same --connect)
@@ -94,12 +99,16 @@ def up(task, clock, dlo_name, record_dir, foreground, timeout_s, secure, insecur
         security = security_variables(endpoint, run_dir, secure, insecure)
         check_twin_cameras(task, cameras)
         features = features_variables(features_source, cameras)
+        robot_vars = robot_variables(robot, task, clock)
+        if robot != "twin" and features_source == "vision":
+            raise StackError("--features vision renders the twin's camera in robot_io's twin backend: use it with --robot twin")
     except StackError as e:
         click.echo(str(e), err=True)
         sys.exit(2)
-    plan = make_plan(compose_path, endpoint, bus_config.rig, run_dir, record_dir,
+    profiles = ",".join(p for p in (features.pop("profiles"), robot_vars.pop("profiles")) if p)
+    plan = make_plan(compose_path, endpoint, bus_config.rig, run_dir, record_dir, profiles=profiles,
                      task=task, clock=clock, dlo=dlo_name, realtime="1" if realtime else "", **features,
-                     **security)
+                     **robot_vars, **security)
     if foreground:
         stop = threading.Event()
         for s in (signal.SIGINT, signal.SIGTERM):

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Literal, Mapping
 
 import yaml
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 DEFAULT_COMPOSE = Path(__file__).resolve().parents[2] / "deploy" / "compose.yaml"
 _VAR = re.compile(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?-)([^}]*))?\}|\$([A-Za-z_][A-Za-z0-9_]*)")
@@ -52,8 +52,16 @@ def parse_duration_s(text: str | int | float | None, default: float) -> float:
 class Supervision(BaseModel):
     """The x-dlo block of a service."""
 
-    ready: Literal["port", "alive", "none"] = Field("alive", description="port: the router's TCP port accepts; "
-                                                                          "alive: its liveliness token exists")
+    ready: Literal["port", "alive", "tcp", "none"] = Field(
+        "alive", description="port: the router's TCP port accepts; alive: its liveliness token exists; tcp: "
+                             "`address` (HOST:PORT) accepts TCP connections (a service off the bus)")
+    address: str | None = Field(None, description="ready: tcp: HOST:PORT")
+
+    @model_validator(mode="after")
+    def _address_for_tcp(self) -> "Supervision":
+        if self.ready == "tcp" and not (self.address and self.address.rpartition(":")[2].isdigit()):
+            raise ValueError(f"ready: tcp needs address: HOST:PORT (got {self.address!r})")
+        return self
     token: str | None = Field(None, description="liveliness token name (default: the service name)")
     on_failure: Literal["restart", "stop"] = Field("stop", description="what an unexpected exit does")
     max_restarts: int = Field(3, ge=0, description="restarts allowed within restart_window_s, then the stack stops")
@@ -101,10 +109,9 @@ def load_plan(path: Path = DEFAULT_COMPOSE, env: Mapping[str, str] | None = None
         raise ValueError(f"{path}: no services")
     active = active_profiles(env)
     plans: dict[str, ServicePlan] = {}
-    disabled: dict[str, list[str]] = {}
+    disabled = {name: list(spec.get("profiles")) for name, spec in services.items() if not enabled(spec, active, env)}
     for name, spec in services.items():
-        if not enabled(spec, active, env):
-            disabled[name] = list(spec.get("profiles"))
+        if name in disabled:
             continue
         command = spec.get("command")
         if isinstance(command, str):
@@ -112,13 +119,17 @@ def load_plan(path: Path = DEFAULT_COMPOSE, env: Mapping[str, str] | None = None
         if not command:
             raise ValueError(f"{path}: service {name} has no command")
         depends = spec.get("depends_on") or []
+        if isinstance(depends, dict):  # Docker's long form: a dependency with `required: false` may be disabled
+            depends = [d for d, how in depends.items()
+                       if not (d in disabled and isinstance(how, dict) and how.get("required") is False)]
+        supervision = {k: interpolate(v, env) if isinstance(v, str) else v for k, v in (spec.get("x-dlo") or {}).items()}
         plans[name] = ServicePlan(
             name=name,
             command=[interpolate(str(c), env) for c in command],
             environment={k: interpolate(v, env) for k, v in _as_dict(spec.get("environment")).items()},
-            depends_on=list(depends.keys() if isinstance(depends, dict) else depends),
+            depends_on=list(depends),
             stop_grace_s=parse_duration_s(spec.get("stop_grace_period"), 10.0),
-            supervision=Supervision.model_validate(spec.get("x-dlo") or {}),
+            supervision=Supervision.model_validate(supervision),
         )
     return _start_order(plans, path, disabled)
 

@@ -37,6 +37,25 @@ def features_variables(features: str = "twin", cameras: int = 1) -> dict[str, st
     return {"profiles": "", "features": "twin", "camera_flag": "--no-camera", "cameras": "1"}
 
 
+def robot_variables(robot: str, task: str, clock: str) -> dict[str, str]:
+    """What deploy/compose.yaml needs for the robot: the twin, or `dlo ur-sim` stand-ins (one per end the task
+    drives, at DLO_UR_SIM_HOST_0/_1 or 127.0.0.2/.3) with the UR5 backend on them; StackError if it cannot run."""
+    if robot == "twin":
+        return {"profiles": "", "backend": "twin"}
+    if robot != "ur-sim":
+        raise StackError(f"the robot is the twin or ur-sim, not {robot!r}")
+    if clock != "wall":
+        raise StackError("--robot ur-sim runs on wall time, as a real arm does: drop --clock sim")
+    from schemas.tasks import task_spec
+    from services.robot_io.ur5.frames import moving_ends
+    from services.ur_sim.rig import STAND_IN_HOSTS
+
+    hosts = [os.environ.get(f"DLO_UR_SIM_HOST_{i}") or STAND_IN_HOSTS[i] for i in range(2)]
+    arms = len(moving_ends(task_spec(task)))
+    return {"profiles": ",".join(["ur-sim", "ur-sim-2"][:arms]), "backend": "ur5", "ur_sim": ",".join(hosts[:arms]),
+            "ur_sim_host_0": hosts[0], "ur_sim_host_1": hosts[1]}
+
+
 def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: bool) -> dict[str, str]:
     """What deploy/compose.yaml needs for a secure stack (DLO_CREDENTIALS, made on first use under
     RUN_DIR/credentials) or for a router allowed off loopback unsecured (DLO_INSECURE); StackError when the

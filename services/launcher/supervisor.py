@@ -175,6 +175,9 @@ class Supervisor:
             return True
         if kind == "port":
             return port_open(*host_port(self.plan.endpoint))
+        if kind == "tcp":
+            host, _, port = (r.plan.supervision.address or "").rpartition(":")
+            return port_open(host.strip("[]"), int(port))
         replies = self._open_bus().session.liveliness().get(alive_key(r.plan.token, self.plan.rig), timeout=0.5)
         return any(reply.ok is not None for reply in replies)
 

@@ -38,9 +38,12 @@ TASK = click.Choice(list(TASKS))
 @click.option("--dry-run", is_flag=True, help="ur5: contact no robot; log each speedL while the twin plays the object.")
 @click.option("--ur5-config", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="ur5: JSON of UR5Config fields (limits, accelerations, watchdog, ...).")
+@click.option("--ur-sim", "ur_sim", envvar="DLO_UR_SIM", default=None, metavar="HOST[,HOST]",
+              help="ur5: the arms are `dlo ur-sim` stand-ins at these addresses (the first one per driven end), on "
+                   "the stand-in rig's table frame; the twin plays the object, its ends following the arms.")
 @realtime_option
 def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dlo, hosts, table_frame, dry_run,
-             ur5_config, realtime):
+             ur5_config, ur_sim, realtime):
     """Drive a robot from velocity commands on the bus and publish its state (and, on the twin, the
     ground-truth features).
 
@@ -53,6 +56,7 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
       dlo robot-io --task 3d --camera --cameras 2    front and side views, for `dlo vision --cameras 2`
       dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json   the real arm
       dlo robot-io --backend ur5 --task real2d --dry-run   shadow mode: logs each speedL, the twin moves
+      dlo robot-io --backend ur5 --task real2d --ur-sim 127.0.0.2   real ur-rtde, a `dlo ur-sim` arm, twin object
     Subscribes dlo/<rig>/robot/command; publishes dlo/<rig>/robot/state and dlo/<rig>/features/twin.
     """
     from services.bus.lifecycle import setup_logging
@@ -62,11 +66,13 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
 
     setup_logging()
     rt = Realtime() if realtime else None
+    if ur_sim and backend != "ur5":
+        raise click.UsageError("--ur-sim (DLO_UR_SIM) is for --backend ur5")
     if backend == "ur5":
         from services.robot_io.ur5.cli import ur5_robot
         from services.robot_io.ur5.driver import UR5SetupError
 
-        robot = ur5_robot(task, hosts, table_frame, dry_run, ur5_config, clock, dlo, m)
+        robot = ur5_robot(task, hosts, table_frame, dry_run, ur5_config, clock, dlo, m, ur_sim)
         try:
             serve(robot, ServiceConfig(clock=clock), bus_config, realtime=rt)
         except UR5SetupError as e:  # no robot, or the table file lacks what the task needs: exit 1, say why

@@ -35,7 +35,7 @@ from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
 from services.robot_io.command_gate import CommandGate
-from services.realtime import Realtime
+from services.realtime import Realtime, enter_realtime
 from services.robot_io.pose_servo import PoseServo, end_poses_reached, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 
@@ -315,6 +315,8 @@ def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threadi
           realtime: Realtime | None = None) -> None:
     """Connect the robot, run the service until SIGINT/SIGTERM (or `stop`), then stop and disconnect it;
     `realtime`: see services/realtime.py."""
+    if realtime is not None:  # before connect(): the threads a backend starts there (ur-rtde's receivers) inherit it
+        enter_realtime(cfg.name, realtime)
     robot.connect()
     stopped = False
 

@@ -3,12 +3,13 @@ controller makes and the status it reports over RTDE. Pure: no sockets, no clock
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from services.ur_sim.config import UrSimConfig
-from services.ur_sim.kinematics import MODELS, forward, inverse, joint_speeds
+from services.ur_sim.kinematics import MODELS, flange_pose, frames_jacobian, inverse, joint_frames, solve_twist
 
 # UR's codes, as RTDE reports them (robot_mode, safety_mode) and the bits of robot_status / safety_status
 ROBOT_MODE_POWER_OFF, ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING = 3, 5, 7
@@ -21,7 +22,7 @@ SAFETY_BIT_STOPPED_DUE_TO_SAFETY = 10
 def ramp(current: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:
     """Move `current` towards `target` by at most `max_step` (norm), keeping the direction of the change."""
     delta = target - current
-    size = float(np.linalg.norm(delta))
+    size = math.sqrt(float(delta @ delta))
     return target.copy() if size <= max_step else current + delta * (max_step / size)
 
 
@@ -47,7 +48,12 @@ class ArmModel:
         self.q_min = np.asarray(self.config.joint_min_rad, dtype=float)
         self.q_max = np.asarray(self.config.joint_max_rad, dtype=float)
         self.qd_max = np.asarray(self.config.max_joint_speed_rad_s, dtype=float)
-        self.tcp_pose = forward(self.dh, self.q)
+        self._set_q(self.q)
+
+    def _set_q(self, q: np.ndarray) -> None:
+        self.q = q
+        self.frames = joint_frames(self.dh, q)  # kept: the next step's Jacobian
+        self.tcp_pose = flange_pose(self.frames)
 
     # ---- what the control script asks ---------------------------------------------------------------
 
@@ -68,8 +74,8 @@ class ArmModel:
         q = inverse(self.dh, np.asarray(tcp_pose, dtype=float), self.q)
         if q is None:
             raise ValueError(f"the {self.config.model} cannot reach the TCP pose {np.round(tcp_pose, 4).tolist()}")
-        self.q, self.qd, self.twist, self.target_twist = q, np.zeros(6), np.zeros(6), np.zeros(6)
-        self.tcp_pose = forward(self.dh, self.q)
+        self.qd, self.twist, self.target_twist = np.zeros(6), np.zeros(6), np.zeros(6)
+        self._set_q(q)
 
     def pose_within_safety_limits(self, tcp_pose: np.ndarray) -> bool:
         """What URScript's is_within_safety_limits(pose) answers: reachable within the joint limits, on the
@@ -131,25 +137,29 @@ class ArmModel:
         if not np.any(twist):
             self.twist, self.qd = twist, np.zeros(6)
             return
-        qd = joint_speeds(self.dh, self.q, twist)
+        qd = solve_twist(frames_jacobian(self.frames), twist)
         q = self.q + qd * dt_s
-        pose = forward(self.dh, q)
-        reason = self._violation(q, qd, twist, pose)
+        frames = joint_frames(self.dh, q)
+        reason = self._violation(q, qd, twist, frames[-1, :3, 3])
         if reason:
             self.protective_stop(reason)
             return
-        self.q, self.qd, self.twist, self.tcp_pose = q, qd, twist, pose
+        self.q, self.qd, self.twist, self.frames = q, qd, twist, frames
+        self.tcp_pose = flange_pose(frames)
 
-    def _violation(self, q: np.ndarray, qd: np.ndarray, twist: np.ndarray, pose: np.ndarray) -> str:
-        for i in range(6):
-            if q[i] < self.q_min[i] or q[i] > self.q_max[i]:
-                return f"joint {i} position limit ({np.degrees(q[i]):.1f}°)"
-            if abs(qd[i]) > self.qd_max[i]:
-                return f"joint {i} speed limit ({abs(qd[i]):.2f} rad/s > {self.qd_max[i]:.2f})"
-        speed = float(np.linalg.norm(twist[:3]))
+    def _violation(self, q: np.ndarray, qd: np.ndarray, twist: np.ndarray, position_m: np.ndarray) -> str:
+        outside = np.flatnonzero((q < self.q_min) | (q > self.q_max))
+        if outside.size:
+            i = int(outside[0])
+            return f"joint {i} position limit ({np.degrees(q[i]):.1f}°)"
+        fast = np.flatnonzero(np.abs(qd) > self.qd_max)
+        if fast.size:
+            i = int(fast[0])
+            return f"joint {i} speed limit ({abs(qd[i]):.2f} rad/s > {self.qd_max[i]:.2f})"
+        speed = math.sqrt(float(twist[:3] @ twist[:3]))
         if speed > self.config.tool_speed_limit_m_s:
             return f"tool speed limit ({speed:.2f} m/s > {self.config.tool_speed_limit_m_s:.2f})"
-        plane = self.plane_crossed(pose[:3])
+        plane = self.plane_crossed(position_m)
         return f"safety plane '{plane}' crossed" if plane else ""
 
     # ---- what RTDE reports ---------------------------------------------------------------------------

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import click
 
+from schemas.tasks import TASKS
+from services.options import realtime_option
+from services.robot_io.options import dlo_options
 from services.ur_sim.server import FAULT_PORT, FAULTS, send_fault
 
 FAULT_HELP = "\n".join(f"  {name:<24}{what}" for name, what in FAULTS.items())
@@ -24,8 +27,16 @@ FAULT_HELP = "\n".join(f"  {name:<24}{what}" for name, what in FAULTS.items())
 @click.option("--tcp-pose", nargs=6, type=float, default=None, metavar="X Y Z RX RY RZ",
               help="start with the TCP here (base frame, m and rotation vector; solved for the joints)")
 @click.option("--cb3", is_flag=True, help="a CB3 controller (3.15, RTDE at 125 Hz) instead of an e-Series (500 Hz)")
+@click.option("--task", type=click.Choice(list(TASKS)), default=None,
+              help="stand in for an arm of the stand-in rig of this task (services/ur_sim/rig.py): its base on the "
+                   "twin's table, its TCP holding an end of the twin's object at the start, the table a safety plane")
+@click.option("--arm", type=click.IntRange(0, 1), default=0, show_default=True,
+              help="with --task: which arm (in the order of the ends it holds)")
+@dlo_options(default="test")
+@realtime_option
 @click.pass_context
-def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool):
+def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool, task: str | None, arm: int, dlo,
+           realtime: bool):
     """A stand-in for a UR controller (UR5e by default): ur-rtde's RTDEControlInterface,
     RTDEReceiveInterface and DashboardClient connect to it unmodified, on UR's own ports of --host.
 
@@ -39,9 +50,10 @@ def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool):
     motion command from the dashboard in local mode.
 
     \b
-    Two arms, then the UR5 backend against them:
-      dlo ur-sim --host 127.0.0.2 &   dlo ur-sim --host 127.0.0.3 &
-      dlo robot-io --backend ur5 --task 3d --host 127.0.0.2 --host 127.0.0.3 --table-frame table.json
+    The two arms of the stand-in rig of task 3d, then the UR5 backend against them, the twin playing the
+    object (`dlo up --robot ur-sim` starts all of it):
+      dlo ur-sim --host 127.0.0.2 --task 3d --arm 0 &   dlo ur-sim --host 127.0.0.3 --task 3d --arm 1 &
+      dlo robot-io --backend ur5 --task 3d --ur-sim 127.0.0.2,127.0.0.3
 
     \b
     Faults and readings, on the stand-in's own port 29998 of the same address:
@@ -58,11 +70,20 @@ def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool):
     from services.ur_sim.server import UrSim
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if task is not None and (config_file or tcp_pose):
+        raise click.UsageError("--task places the arm on the stand-in rig: drop --config and --tcp-pose")
     try:
-        fields = json.loads(config_file.read_text()) if config_file else {}
-        if cb3:
-            fields["controller"] = "cb3"
-        config = UrSimConfig.model_validate(fields)
+        if task is not None:
+            from services.ur_sim.rig import stand_in, twin_config
+
+            config, tcp_pose = stand_in(task, arm, twin_config(task, dlo))
+            if cb3:
+                config = config.model_copy(update={"controller": "cb3"})
+        else:
+            fields = json.loads(config_file.read_text()) if config_file else {}
+            if cb3:
+                fields["controller"] = "cb3"
+            config = UrSimConfig.model_validate(fields)
     except (ValidationError, ValueError) as e:
         raise click.ClickException(f"ur-sim configuration: {e}") from None
     sim = UrSim(host, config)
@@ -71,6 +92,11 @@ def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool):
             sim.arm.place(tcp_pose)
         except ValueError as e:
             raise click.ClickException(str(e)) from None
+    if realtime:  # a controller is a real-time system; its threads, started next, inherit the priority
+        from services.realtime import enter_realtime
+
+        for line in enter_realtime("ur_sim"):
+            logging.getLogger("dlo.ur-sim").info("--realtime: %s", line)
     try:
         sim.start()
     except OSError as e:
@@ -83,6 +109,10 @@ def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool):
     except KeyboardInterrupt:
         pass
     finally:
+        if realtime:
+            from services.realtime import leave_realtime
+
+            leave_realtime()
         sim.close()
 
 

@@ -28,42 +28,54 @@ MODELS = {
 }
 
 
-def joint_frames(dh: DH, q: np.ndarray) -> list[np.ndarray]:
-    """T_base_i for i = 0..6 (the base itself first, the flange last)."""
-    frames = [np.eye(4)]
-    for qi, d, a, alpha in zip(q, dh.d, dh.a, dh.alpha):
-        ct, st, ca, sa = np.cos(qi), np.sin(qi), np.cos(alpha), np.sin(alpha)
-        step = np.array([[ct, -st * ca, st * sa, a * ct],
-                         [st, ct * ca, -ct * sa, a * st],
-                         [0.0, sa, ca, d],
-                         [0.0, 0.0, 0.0, 1.0]])
-        frames.append(frames[-1] @ step)
+def joint_frames(dh: DH, q: np.ndarray) -> np.ndarray:
+    """T_base_i (7×4×4) for i = 0..6 (the base itself first, the flange last)."""
+    ct, st = np.cos(q), np.sin(q)
+    ca, sa = np.cos(dh.alpha), np.sin(dh.alpha)
+    steps = np.zeros((6, 4, 4))
+    steps[:, 0, 0], steps[:, 0, 1], steps[:, 0, 2], steps[:, 0, 3] = ct, -st * ca, st * sa, np.multiply(dh.a, ct)
+    steps[:, 1, 0], steps[:, 1, 1], steps[:, 1, 2], steps[:, 1, 3] = st, ct * ca, -ct * sa, np.multiply(dh.a, st)
+    steps[:, 2, 1], steps[:, 2, 2], steps[:, 2, 3], steps[:, 3, 3] = sa, ca, dh.d, 1.0
+    frames = np.empty((7, 4, 4))
+    frames[0] = np.eye(4)
+    for i in range(6):
+        frames[i + 1] = frames[i] @ steps[i]
     return frames
+
+
+def flange_pose(frames: np.ndarray) -> np.ndarray:
+    """[x, y, z, rx, ry, rz] (m, rotation vector) of the last of `joint_frames`."""
+    return np.concatenate([frames[-1, :3, 3], matrix_to_rotvec(frames[-1, :3, :3])])
 
 
 def forward(dh: DH, q: np.ndarray) -> np.ndarray:
     """The flange pose [x, y, z, rx, ry, rz] (m, rotation vector) in the base frame."""
-    t = joint_frames(dh, q)[-1]
-    return np.concatenate([t[:3, 3], matrix_to_rotvec(t[:3, :3])])
+    return flange_pose(joint_frames(dh, q))
 
 
-def jacobian(dh: DH, q: np.ndarray) -> np.ndarray:
-    """6×6 geometric Jacobian: joint speeds (rad/s) → [v (m/s), ω (rad/s)] of the flange, base frame."""
-    frames = joint_frames(dh, q)
-    end = frames[-1][:3, 3]
-    jac = np.zeros((6, 6))
-    for i in range(6):
-        z, p = frames[i][:3, 2], frames[i][:3, 3]
-        jac[:3, i] = np.cross(z, end - p)
-        jac[3:, i] = z
+def frames_jacobian(frames: np.ndarray) -> np.ndarray:
+    """6×6 geometric Jacobian from `joint_frames`: joint speeds (rad/s) → [v (m/s), ω (rad/s)] of the flange."""
+    z, r = frames[:6, :3, 2], frames[-1, :3, 3] - frames[:6, :3, 3]
+    jac = np.empty((6, 6))
+    jac[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]  # z × r, column by column
+    jac[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
+    jac[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
+    jac[3:] = z.T
     return jac
 
 
-def joint_speeds(dh: DH, q: np.ndarray, twist: np.ndarray, damping: float = 1e-4) -> np.ndarray:
+def jacobian(dh: DH, q: np.ndarray) -> np.ndarray:
+    return frames_jacobian(joint_frames(dh, q))
+
+
+def solve_twist(jac: np.ndarray, twist: np.ndarray, damping: float = 1e-4) -> np.ndarray:
     """The joint speeds that give the flange `twist` (damped least squares, so a singularity gives large but
     finite speeds, which the joint speed limit then catches)."""
-    jac = jacobian(dh, q)
     return jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), twist)
+
+
+def joint_speeds(dh: DH, q: np.ndarray, twist: np.ndarray, damping: float = 1e-4) -> np.ndarray:
+    return solve_twist(jacobian(dh, q), twist, damping)
 
 
 def pose_error(target: np.ndarray, pose: np.ndarray) -> np.ndarray:

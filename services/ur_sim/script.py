@@ -49,6 +49,7 @@ class ControlScript:
     out_double: list[float] = field(default_factory=lambda: [0.0] * 48)
     watchdog_hz: float = 0.0
     watchdog_fed_s: float = 0.0
+    watchdog_max_gap_s: float = 0.0  # the longest time between two writes while the watchdog was set
     stop_reason: str = ""
     log: list[str] = field(default_factory=list)  # what the script says (its textmsg), for the stand-in's log
 
@@ -73,6 +74,8 @@ class ControlScript:
 
     def feed(self, now_s: float) -> None:
         """input_int_register_<offset> was written by a client."""
+        if self.running and self.watchdog_hz > 0:
+            self.watchdog_max_gap_s = max(self.watchdog_max_gap_s, now_s - self.watchdog_fed_s)
         self.watchdog_fed_s = now_s
 
     def cycle(self, arm: ArmModel, in_int: list[int], in_double: list[float], now_s: float,

@@ -30,6 +30,8 @@ ROBOT_MODES = {3: "POWER_OFF", 5: "IDLE", 7: "RUNNING"}
 SAFETY_MODES = {1: "NORMAL", 3: "PROTECTIVE_STOP", 7: "ROBOT_EMERGENCY_STOP"}
 LOCAL_MODE = "Command is not allowed due to safety reasons. The robot is in local control mode."
 MAX_PENDING_BYTES = 1 << 20  # a client this far behind is cut off
+_OUT_INT = [f"output_int_register_{i}" for i in range(48)]
+_OUT_DOUBLE = [f"output_double_register_{i}" for i in range(48)]
 
 
 class Connection:
@@ -114,6 +116,12 @@ class UrSim:
         self._threads: list[threading.Thread] = []
         self._stop = threading.Event()
         self.period_s = 1.0 / self.config.frequency_hz
+        self._values: dict[str, object] = {
+            **{name: (0.0,) * 6 if kind == "VECTOR6D" else (0.0,) * 3 if kind == "VECTOR3D" else 0
+               for name, kind in rtde.OUTPUT_TYPES.items()},
+            "joint_temperatures": (32.0,) * 6, "actual_execution_time": 0.3, "speed_scaling": 1.0,
+            "target_speed_fraction": 1.0, "actual_main_voltage": 48.0, "actual_robot_voltage": 48.0,
+            "actual_robot_current": 0.5, "actual_joint_voltage": (48.0,) * 6, "actual_tool_accelerometer": (0.0, 0.0, 9.81)}
 
     # ---- lifecycle ------------------------------------------------------------------------------------
 
@@ -238,26 +246,18 @@ class UrSim:
                 self.stats.packages += 1
 
     def output_values(self) -> dict[str, object]:
-        """Every output variable the stand-in serves, now."""
-        arm, script = self.arm, self.script
-        zeros6, zeros3 = (0.0,) * 6, (0.0,) * 3
+        """Every output variable the stand-in serves, now (one dict, updated in place)."""
+        arm, script, values = self.arm, self.script, self._values
         q, qd, pose, twist = tuple(arm.q), tuple(arm.qd), tuple(arm.tcp_pose), tuple(arm.twist)
-        values: dict[str, object] = {name: zeros6 if kind == "VECTOR6D" else zeros3 if kind == "VECTOR3D" else 0
-                                     for name, kind in rtde.OUTPUT_TYPES.items()}
         values.update({
             "timestamp": arm.time_s, "target_q": q, "actual_q": q, "target_qd": qd, "actual_qd": qd,
             "actual_TCP_pose": pose, "target_TCP_pose": pose, "actual_TCP_speed": twist, "target_TCP_speed": twist,
-            "joint_temperatures": (32.0,) * 6, "actual_execution_time": 0.3, "robot_mode": arm.robot_mode,
-            "joint_mode": (253,) * 6 if arm.robot_mode == ROBOT_MODE_RUNNING else (236,) * 6,
-            "safety_mode": arm.safety_mode, "safety_status": arm.safety_mode, "speed_scaling": 1.0,
-            "target_speed_fraction": 1.0, "actual_main_voltage": 48.0, "actual_robot_voltage": 48.0,
-            "actual_robot_current": 0.5, "actual_joint_voltage": (48.0,) * 6, "runtime_state": script.runtime_state,
+            "robot_mode": arm.robot_mode, "joint_mode": (253,) * 6 if arm.robot_mode == ROBOT_MODE_RUNNING else (236,) * 6,
+            "safety_mode": arm.safety_mode, "safety_status": arm.safety_mode, "runtime_state": script.runtime_state,
             "robot_status_bits": arm.robot_status_bits(script.running), "safety_status_bits": arm.safety_status_bits(),
-            "actual_tool_accelerometer": (0.0, 0.0, 9.81),
         })
-        for i in range(48):
-            values[f"output_int_register_{i}"] = script.out_int[i]
-            values[f"output_double_register_{i}"] = script.out_double[i]
+        values.update(zip(_OUT_INT, script.out_int))
+        values.update(zip(_OUT_DOUBLE, script.out_double))
         return values
 
     # ---- RTDE (30004) ---------------------------------------------------------------------------------
@@ -475,6 +475,7 @@ class UrSim:
                 "robot_mode": ROBOT_MODES[arm.robot_mode], "safety_mode": SAFETY_MODES[arm.safety_mode],
                 "stop_reason": arm.stop_reason, "program_running": self.script.running,
                 "program_stop_reason": self.script.stop_reason, "watchdog_hz": self.script.watchdog_hz,
+                "watchdog_max_gap_s": self.script.watchdog_max_gap_s,
                 "remote_control": self.remote_control, "frozen": time.monotonic() < self.frozen_until_mono_s,
                 "stopped_moving_mono_s": self.stopped_moving_mono_s,
                 "started_moving_mono_s": self.started_moving_mono_s,

@@ -26,6 +26,7 @@ import numpy as np
 
 from schemas.tasks import TaskSpec
 from services.robot_io.kinematics import end_twists
+from services.robot_io.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 from services.robot_io.safety import SafetyLimits, apply_safety, check_command
 from services.robot_io.ur5.config import UR5Config
@@ -127,11 +128,17 @@ class UR5Robot(Robot):
                             for f in cfg.table.fixed_ends}
         if cfg.dry_run:
             self._driver = self._start_shadow()
+        elif cfg.twin_object:
+            self._start_twin()
         self._driver = self._driver or RtdeDriver()
         try:
             for arm in self._arms:
-                arm.control, arm.receive = self._driver.open(arm.host, cfg.rtde_frequency_hz, cfg.connect_timeout_s)
+                control, arm.receive = self._driver.open(arm.host, cfg.rtde_frequency_hz, cfg.connect_timeout_s)
+                arm.control = OneCallAtATime(control)
                 arm.connected = True
+            # every arm open before any watchdog is set: ur-rtde holds the GIL while it connects (about 0.5 s),
+            # so a watchdog set before the next arm's connection would expire unkicked
+            for arm in self._arms:
                 self._arm_ready(arm)
                 arm.tcp_pose = np.asarray(arm.receive.getActualTCPPose(), float)
                 log.info("connected to %s (end %d), TCP %s", arm.host, arm.end, np.round(arm.tcp_pose, 4).tolist())
@@ -177,16 +184,20 @@ class UR5Robot(Robot):
         self._kick(arm)
         arm.moving = arm.script_stopped = False
 
-    def _start_shadow(self):
+    def _start_twin(self) -> None:
+        """The twin that plays the object (dry run, twin_object); its length sets the separation guard."""
         from services.robot_io.twin import TwinRobot, TwinConfig
-        from services.robot_io.ur5.shadow import ShadowDriver
 
         twin_cfg = self.config.twin or TwinConfig(task=self.task.name)
         self.twin = TwinRobot(twin_cfg, self.task)
         self.twin.connect()
-        start = self.twin.get_state()
-        # the object is the twin's: its length sets the separation guard
         self.limits = SafetyLimits.of(self.config.limits, twin_cfg.dlo.length_m)
+
+    def _start_shadow(self):
+        from services.robot_io.ur5.shadow import ShadowDriver
+
+        self._start_twin()
+        start = self.twin.get_state()
         self._fixed_ends = {e: (start.ends_pos[e], start.ends_quat[e]) for e in range(2)
                             if e not in moving_ends(self.task)}
         by_host = {a.host: a for a in self._arms}
@@ -206,11 +217,23 @@ class UR5Robot(Robot):
             self._last_cycle_mono_s = time.monotonic()
             applied, reasons = self._cycle(r_dot, duration_s)
         self._deliver_notices()
-        if self.twin is not None:
+        if self.twin is not None and self.config.dry_run:
             shadow = self.twin.send_action(applied, duration_s)
             reasons += [r for r in shadow.reasons if r not in reasons]
             applied = shadow.r_dot
+        elif self.twin is not None:
+            self._twin_follows(duration_s)
         return AppliedAction(np.asarray(applied, float), clipped=bool(reasons), reasons=reasons)
+
+    def _twin_follows(self, duration_s: float) -> None:
+        """The twin's ends to the arms' measured end poses over this cycle (the object lags the arms by one)."""
+        with self._lock:
+            self._read_poses()
+            ends_pos, ends_quat = self._end_poses()
+        self._deliver_notices()
+        follow = PoseServo(gain_1_s=1.0 / duration_s, max_linear_m_s=1.0, max_angular_rad_s=3.0)
+        r = pose_velocity(self.task, self.twin.ends_pos, self.twin.ends_quat, ends_pos, ends_quat, follow)
+        self.twin.send_action(r, duration_s)
 
     def _cycle(self, r_dot, duration_s: float) -> tuple[np.ndarray, list[str]]:
         zero = np.zeros(self.task.n)
@@ -244,6 +267,8 @@ class UR5Robot(Robot):
         xds = [twist_table_to_base(twists[arm.end], arm.base_from_table) for arm in self._arms]
         try:
             for arm, xd in zip(self._arms, xds):
+                if not np.any(xd):  # standing still: nothing to ask (and one round trip less to wait for)
+                    continue
                 ahead = predict_tcp_pose(arm.tcp_pose, xd, self.config.safety_lookahead_s)
                 if not arm.control.isPoseWithinSafetyLimits(ahead.tolist()):
                     self._hold()
@@ -312,11 +337,14 @@ class UR5Robot(Robot):
         quat = cfg.home_ends_quat_xyzw or [[0.0, 0.0, 0.0, 1.0]] * 2
         return np.asarray(cfg.home_ends_pos_m, dtype=float), np.asarray(quat, dtype=float)
 
+    def _read_poses(self) -> None:
+        for arm in self._arms:
+            if arm.connected:
+                self._guarded(arm, lambda a: setattr(a, "tcp_pose", np.asarray(a.receive.getActualTCPPose(), float)))
+
     def get_state(self) -> RobotState:
         with self._lock:
-            for arm in self._arms:
-                if arm.connected:
-                    self._guarded(arm, lambda a: setattr(a, "tcp_pose", np.asarray(a.receive.getActualTCPPose(), float)))
+            self._read_poses()
             ends_pos, ends_quat = self._end_poses()
             fault = self._fault
         if self.twin is not None:
@@ -501,6 +529,12 @@ class UR5Robot(Robot):
             self._deliver_notices()
 
     def _monitor_once(self, now_s: float) -> None:
+        # the watchdog first and outside the backend's lock: while the cycle waits on one arm's answer (it holds
+        # the lock), the other arm is still fed; its interface lock keeps the calls to one arm in turn
+        for arm in self._arms:
+            if (arm.connected and not arm.script_stopped
+                    and now_s - arm.last_kick_mono_s > 0.5 / self.config.watchdog_min_frequency_hz):
+                self._guarded(arm, self._kick)
         with self._lock:
             stale = self._last_cycle_mono_s is None or now_s - self._last_cycle_mono_s > self.config.deadman_s
             for arm in self._arms:
@@ -511,12 +545,31 @@ class UR5Robot(Robot):
                     log.warning("deadman: no command for %.2f s, speedStop on %s", self.config.deadman_s, arm.host)
                     self._prev_r_dot = np.zeros(self.task.n)
                     self._guarded(arm, self._stop_arm)
-                if (arm.connected and not arm.script_stopped
-                        and now_s - arm.last_kick_mono_s > 0.5 / self.config.watchdog_min_frequency_hz):
-                    self._guarded(arm, self._kick)
             due = [a for a in self._arms if not a.connected and a.control is not None and now_s >= a.next_attempt_mono_s]
         for arm in due:
             self._try_reconnect(arm)
+
+
+class OneCallAtATime:
+    """An arm's RTDEControlInterface shared by the control cycle and the monitor: ur-rtde's interfaces are not
+    thread-safe (a kick in the middle of a command would clear it), so its calls take turns; each arm has its
+    own, so a slow answer from one arm never holds up the other's watchdog."""
+
+    def __init__(self, interface: Any):
+        self._interface = interface
+        self._turn = threading.RLock()
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._interface, name)
+        if not callable(attr):
+            return attr
+
+        def in_turn(*args, **kwargs):
+            with self._turn:
+                return attr(*args, **kwargs)
+
+        in_turn.__name__ = name
+        return in_turn
 
 
 def _quietly(call: Callable, *args) -> bool:

@@ -21,8 +21,11 @@ from services.robot_io.ur5.driver import RobotUnreachable, RtdeDriver
 from services.robot_io.ur5.frames import rotvec_to_matrix, table_frame_from_points, tcp_pose_to_end_pose
 
 def ur5_robot(task: str, hosts: tuple[str, ...], table_frame: Path | None, dry_run: bool, config_file: Path | None,
-              clock: str, dlo, features: int):
-    """The UR5Robot `dlo robot-io --backend ur5` drives, from its options; a click error says what is missing."""
+              clock: str, dlo, features: int, ur_sim: str | None = None):
+    """The UR5Robot `dlo robot-io --backend ur5` drives, from its options; a click error says what is missing.
+
+    `ur_sim`: comma-separated addresses of `dlo ur-sim` stand-ins; the first one per driven end is used, on the
+    stand-in rig's table frame, with the twin playing the object (services/ur_sim/rig.py)."""
     from pydantic import ValidationError
 
     from services.robot_io.backends import make_robot
@@ -30,7 +33,9 @@ def ur5_robot(task: str, hosts: tuple[str, ...], table_frame: Path | None, dry_r
 
     if clock != "wall" and not dry_run:
         raise click.UsageError("a real arm runs on wall time: drop --clock sim (or add --dry-run)")
-    if not dry_run and table_frame is None:
+    if ur_sim and (dry_run or table_frame is not None or hosts):
+        raise click.UsageError("--ur-sim brings its own arms and table frame: drop --dry-run, --table-frame and --host")
+    if not dry_run and not ur_sim and table_frame is None:
         raise click.UsageError("give --table-frame table.json (record it with `dlo robot table-frame`), or --dry-run")
     try:
         fields = json.loads(config_file.read_text()) if config_file else {}
@@ -40,6 +45,16 @@ def ur5_robot(task: str, hosts: tuple[str, ...], table_frame: Path | None, dry_r
             fields["table"] = TableFile.load(table_frame)
         if dry_run:
             fields.update(dry_run=True, twin=TwinConfig(task=task, dlo=dlo, features=features))
+        if ur_sim:
+            from schemas.tasks import task_spec
+            from services.robot_io.ur5.frames import moving_ends
+            from services.ur_sim.rig import backend_fields
+
+            stand_ins = [h.strip() for h in ur_sim.split(",") if h.strip()]
+            needed = len(moving_ends(task_spec(task)))
+            if len(stand_ins) < needed:
+                raise click.UsageError(f"task {task} drives {needed} arm(s): give as many --ur-sim addresses")
+            fields.update(backend_fields(task, stand_ins[:needed], TwinConfig(task=task, dlo=dlo, features=features)))
         return make_robot("ur5", task, **fields)
     except (ValidationError, ValueError) as e:
         raise click.ClickException(f"UR5 configuration: {e}") from None

@@ -85,7 +85,11 @@ class UR5Config(BaseModel):
     hosts: list[str] = Field(default_factory=list, max_length=2, description="IP or name of each arm, in end order")
     table: TableFile = Field(default_factory=TableFile, description="the table frame of each arm (table.json)")
     dry_run: bool = Field(False, description="connect to nothing: log each speedL it would send, the twin plays the object")
-    twin: TwinConfig | None = Field(None, description="dry run: the twin that plays the object (None: the task's default)")
+    twin_object: bool = Field(False, description="the arms move (stand-ins of `dlo ur-sim`), the twin plays the object: "
+                                                 "its ends follow the arms' measured end poses every cycle, its "
+                                                 "features are the ground truth")
+    twin: TwinConfig | None = Field(None, description="dry run or twin_object: the twin that plays the object (None: "
+                                                      "the task's default)")
     limits: RigLimits = Field(default_factory=real_rig, description="speeds, accelerations, workspace (table "
                               "frame) and separation range of the rig")
     object_length_m: Annotated[float, Field(gt=0, le=5.0)] = Field(
