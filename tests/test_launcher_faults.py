@@ -44,6 +44,8 @@ def test_the_outcome_of_an_interrupted_goal_says_what_happened():
     assert "-9" in restarted.reason and restarted.final_error_m == 0.1
     assert interrupted_outcome("controller", 1, False, running, now).reason.startswith("controller lost")
     assert interrupted_outcome("estimator", -9, True, running, now) is None  # the controller holds and goes on
+    stopped = interrupted_outcome("robot_io", -9, False, running, now)  # the stack stops with it
+    assert not stopped.success and stopped.reason.startswith("robot_io lost: it exited with code -9")
     assert interrupted_outcome("controller", -9, True, running.model_copy(update={"phase": "idle"}), now) is None
     assert interrupted_outcome("controller", -9, True, running, running.stamp_ns + int(STATUS_FRESH_S * 1e9) + 1) is None
     assert interrupted_outcome("controller", -9, True, None, now) is None

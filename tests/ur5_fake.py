@@ -176,6 +176,9 @@ class FakeReceive:
     def getSafetyMode(self) -> int:
         return self.arm.safety_mode
 
+    def getRuntimeState(self) -> int:
+        return 2 if self.arm.program_running else 1  # PLAYING, STOPPED
+
     def isConnected(self) -> bool:
         return self.arm.link_up
 

@@ -176,6 +176,13 @@ class RobotIO:
         """One step toward home (the homing under way), or its end."""
         homing = self._homing
         answer = dict(request_id=homing.request.request_id, operation="home", accepted=True)
+        fault = self.robot.fault
+        if fault:  # a fault ends homing: after the clear nothing moves until a new request
+            self._homing = None
+            self._respond(RobotResponse(**answer, done=False, reason=f"homing ended by a fault ({fault}) after "
+                                                                     f"{homing.moved_s:.1f} s; clear it, then ask again"))
+            self.apply(np.zeros(self.task.n), duration_s, None, publish_at_mono_s)
+            return
         r_dot = homing.velocity(self.robot, self.robot.get_state())
         if r_dot is None or homing.moved_s >= self.cfg.home_timeout_s:
             self._homing = None

@@ -71,9 +71,19 @@ def rig_limits(task: str) -> RigLimits:
     return twin_rig(task)
 
 
+def home_pose(task: str, twin: TwinConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The straight start with the ends 1 % inside the rig's largest separation, a clamped end where it is."""
+    pos, quat = start_pose(twin)
+    lo, hi = rig_limits(task).separation_m(twin.dlo.length_m)
+    scale = min(1.0, 0.99 * hi / float(np.linalg.norm(pos[1] - pos[0])))
+    driven = moving_ends(task_spec(task))
+    anchor = pos.mean(axis=0) if len(driven) == 2 else pos[1 - driven[0]]
+    return anchor + scale * (pos - anchor), quat
+
+
 def backend_fields(task: str, hosts: list[str], twin: TwinConfig) -> dict:
     """UR5Config fields for the UR5 backend on the stand-ins at `hosts` (one per driven end, in end order)."""
-    home_pos, home_quat = TwinRobot(twin).home_pose()
+    home_pos, home_quat = home_pose(task, twin)
     return {"hosts": hosts, "table": table_file(task, twin), "twin_object": True, "twin": twin,
             "limits": rig_limits(task), "object_length_m": twin.dlo.length_m,
             "home_ends_pos_m": home_pos.tolist(), "home_ends_quat_xyzw": home_quat.tolist(),

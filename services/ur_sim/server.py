@@ -112,6 +112,7 @@ class UrSim:
         self.stats = Stats()
         self.stopped_moving_mono_s: float | None = None  # when the TCP speed last became zero
         self.started_moving_mono_s: float | None = None
+        self._was_moving = False
         self._listeners: list[socket.socket] = []
         self._threads: list[threading.Thread] = []
         self._stop = threading.Event()
@@ -218,19 +219,19 @@ class UrSim:
     def tick(self) -> None:
         """One controller cycle: the program, the arm, then a data package to each started RTDE client."""
         with self.lock:
-            was_moving = self.arm.tcp_speed_m_s > 0 or np.any(self.arm.twist)
             self.script.cycle(self.arm, self.in_int, self.in_double, self.arm.time_s,
                               self.config.program_stop_deceleration_m_s2)
             if self.arm.safety_mode != SAFETY_NORMAL or self.arm.robot_mode != ROBOT_MODE_RUNNING:
                 self.script.stop(self.arm, self.arm.stop_reason or "robot not running",
                                  self.config.program_stop_deceleration_m_s2)
             self.arm.step(self.period_s)
-            moving = bool(np.any(self.arm.twist))
+            moving = bool(np.any(self.arm.twist))  # a stop from outside the loop (a fault) shows here as well
             now = time.monotonic()
-            if was_moving and not moving:
+            if self._was_moving and not moving:
                 self.stopped_moving_mono_s = now
-            elif moving and not was_moving:
+            elif moving and not self._was_moving:
                 self.started_moving_mono_s = now
+            self._was_moving = moving
             for line in self.script.log:
                 log.info("%s: %s", self.host, line)
             self.script.log.clear()
@@ -471,7 +472,8 @@ class UrSim:
         with self.lock:
             arm = self.arm
             return {
-                "tcp_pose": arm.tcp_pose.tolist(), "tcp_speed_m_s": arm.tcp_speed_m_s, "q_rad": arm.q.tolist(),
+                "tcp_pose": arm.tcp_pose.tolist(), "tcp_speed_m_s": arm.tcp_speed_m_s, "moving": self._was_moving,
+                "q_rad": arm.q.tolist(),
                 "robot_mode": ROBOT_MODES[arm.robot_mode], "safety_mode": SAFETY_MODES[arm.safety_mode],
                 "stop_reason": arm.stop_reason, "program_running": self.script.running,
                 "program_stop_reason": self.script.stop_reason, "watchdog_hz": self.script.watchdog_hz,

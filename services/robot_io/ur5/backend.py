@@ -47,6 +47,7 @@ SAFETY_MODES = {1: "NORMAL", 2: "REDUCED", 3: "PROTECTIVE_STOP", 4: "RECOVERY", 
                 10: "VALIDATE_JOINT_ID", 11: "UNDEFINED_SAFETY_MODE", 12: "AUTOMATIC_MODE_SAFEGUARD_STOP",
                 13: "SYSTEM_THREE_POSITION_ENABLING_STOP"}
 MOVING_SAFETY_MODES = (1, 2)
+RUNTIME_PLAYING = 2  # RTDE runtime_state of a running program
 
 
 class ConnectionLost(RuntimeError):
@@ -509,13 +510,30 @@ class UR5Robot(Robot):
                     return False, f"{arm.host} is in safety mode {SAFETY_MODES.get(mode, mode)}: resolve it on the pendant"
             for arm in self._arms:
                 if not arm.control.isProgramRunning():
-                    if not arm.control.reuploadScript():
-                        return False, f"{arm.host}: could not restart the control script (is it in Remote Control?)"
+                    if not self._restart_script(arm):
+                        return False, (f"{arm.host}: the control script did not start again: put the pendant in "
+                                       f"Remote Control mode (and look on it for why it stopped), then clear again")
                     done.append(f"{arm.host}: control script restarted")
                 self._arm_ready(arm)
             was, self._fault = self._fault, ""
             self._prev_r_dot = np.zeros(self.task.n)
         return True, was
+
+    def _restart_script(self, arm: Arm) -> bool:
+        """Upload the control script again and see it run (ur-rtde only sends it; a controller in local mode
+        ignores it). If it runs but this interface does not see it (ur-rtde's own reconnect after a cut
+        connection leaves a stale state), the control interface is opened anew."""
+        if arm.control.reuploadScript() and _wait_until(arm.control.isProgramRunning, self.config.unlock_wait_s):
+            return True
+        if arm.receive.getRuntimeState() != RUNTIME_PLAYING:  # not running indeed (local mode, a stop): say so
+            return False
+        _quietly(arm.control.disconnect)
+        try:
+            arm.control = OneCallAtATime(self._driver.open_control(arm.host, self.config.rtde_frequency_hz))
+        except Exception as e:  # noqa: BLE001 - the reason goes to the operator with the refusal
+            log.warning("%s: the control interface could not be opened again: %s", arm.host, e)
+            return False
+        return _wait_until(arm.control.isProgramRunning, self.config.unlock_wait_s)
 
     # ---- the monitor -----------------------------------------------------------------------------
 

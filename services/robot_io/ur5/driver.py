@@ -68,13 +68,20 @@ class RtdeDriver:
     def open(self, host: str, frequency_hz: float, timeout_s: float) -> tuple[Any, Any]:
         receive = self.open_receive(host, frequency_hz, timeout_s)
         try:
-            control = self.control_class(host, frequency_hz)
-        except RuntimeError as e:
+            control = self.open_control(host, frequency_hz)
+        except RobotUnreachable:
             receive.disconnect()
+            raise
+        return control, receive
+
+    def open_control(self, host: str, frequency_hz: float) -> Any:
+        """The control interface alone (it uploads the control script and waits for it to run)."""
+        try:
+            return self.control_class(host, frequency_hz)
+        except RuntimeError as e:
             raise RobotUnreachable(
                 f"UR arm at {host} accepted RTDE but refused the control script: {e}. Put the pendant in Remote "
                 f"Control mode, power the arm on and release its brakes, close any popup, then start again.") from None
-        return control, receive
 
     def unlock_protective_stop(self, host: str, timeout_s: float) -> None:
         """Ask the dashboard server to unlock a protective stop (UR allows it 5 s after the stop)."""

@@ -76,6 +76,9 @@ class ShadowReceive:
     def getSafetyMode(self) -> int:
         return 1  # NORMAL
 
+    def getRuntimeState(self) -> int:
+        return 2  # PLAYING
+
     def isConnected(self) -> bool:
         return True
 
@@ -91,6 +94,9 @@ class ShadowDriver:
     """The dry-run counterpart of RtdeDriver: `tcp_pose(host)` gives the twin's end pose as a UR TCP pose."""
 
     tcp_pose: Callable[[str], list[float]]
+
+    def open_control(self, host: str, frequency_hz: float) -> ShadowControl:
+        return ShadowControl(host)
 
     def open(self, host: str, frequency_hz: float, timeout_s: float) -> tuple[ShadowControl, ShadowReceive]:
         return ShadowControl(host), ShadowReceive(host, lambda: self.tcp_pose(host))

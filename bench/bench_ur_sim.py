@@ -1,0 +1,117 @@
+"""The real-arm path on `dlo ur-sim` stand-ins (`dlo up --task 3d --robot ur-sim --realtime`: two stand-ins, the
+UR5 backend through the installed ur-rtde, the twin playing the object):
+
+  rate:     the stand-ins' controller loop, each cycle one RTDE data package to every client, while the stack
+            reaches a goal; target 500 Hz (e-Series), verdict on the slower stand-in
+  latency:  a VelocityCommand put on the bus -> the stand-in's arm starts moving (speedL through ur-rtde,
+            integrated by the stand-in), both on this machine's monotonic clock; p50 and p99, target p99 <=
+            120 ms (robot_io applies the newest command at its next 10 Hz step: up to 100 ms, then RTDE)
+
+    .venv/bin/python bench/bench_ur_sim.py [--trials 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import zenoh
+
+from common import ROOT, free_port, percentile, verdict
+
+sys.path.insert(0, str(ROOT / "tests"))
+from conftest import wait_until  # noqa: E402
+from ur_sim_stand_in import random_loopback  # noqa: E402
+
+from schemas.keys import ROBOT_COMMAND  # noqa: E402
+from schemas.messages import VelocityCommand  # noqa: E402
+from services.bus import Bus, BusConfig  # noqa: E402
+from services.ur_sim.server import send_fault  # noqa: E402
+
+RATE_HZ, LATENCY_P99_MS = 500.0, 120.0
+
+
+def dlo(*args: str, env: dict, timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, **env, "PYTHONUNBUFFERED": "1"})
+
+
+def rates_during_goal(hosts: list[str], goals: Path, env: dict) -> list[tuple[float, int]]:
+    """(ticks per second, late ticks) of each stand-in over a goal of the stack."""
+    before = [(time.monotonic(), send_fault(h, "status")) for h in hosts]
+    sent = dlo("goal", "send", str(goals), "--index", "0", "--goal-id", "bench-rate", env=env)
+    if sent.returncode != 0:
+        raise RuntimeError(sent.stdout + sent.stderr)
+    waited = dlo("goal", "wait", "--goal-id", "bench-rate", "--quiet", "--timeout-s", "90", env=env)
+    print(f"  goal: {waited.stdout.strip() or waited.stderr.strip()}")
+    out = []
+    for host, (t0, s0) in zip(hosts, before):
+        s1, t1 = send_fault(host, "status"), time.monotonic()
+        out.append(((s1["ticks"] - s0["ticks"]) / (t1 - t0), s1["late_ticks"] - s0["late_ticks"]))
+    return out
+
+
+def command_latencies_ms(host: str, env: dict, trials: int) -> list[float]:
+    """Put a command, time until the arm moves; let the deadman stop it; again."""
+    out = []
+    with zenoh.open(BusConfig(connect=[env["DLO_CONNECT"]]).zenoh_config()) as session:
+        bus = Bus(session, "sim")
+        pub = bus.publisher(ROBOT_COMMAND)
+        pub.wait_matched(5.0)
+        for k in range(trials):
+            assert wait_until(lambda: send_fault(host, "status")["tcp_speed_m_s"] == 0.0, 5.0)
+            time.sleep(0.05 + 0.1 * (k % 7) / 7)  # spread the puts over robot_io's 10 Hz phase
+            sign = 1.0 if k % 2 == 0 else -1.0
+            t_put = time.monotonic()
+            pub.put(VelocityCommand(task="3d", seq=k, goal_id="bench-latency", r_dot=[sign * 0.01] + [0.0] * 11))
+            if not wait_until(lambda: (send_fault(host, "status")["started_moving_mono_s"] or 0) > t_put, 2.0):
+                raise RuntimeError(f"trial {k}: the arm did not move within 2 s")
+            out.append(1000 * (send_fault(host, "status")["started_moving_mono_s"] - t_put))
+        bus.undeclare_all()
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=40)
+    args = ap.parse_args()
+    hosts = [random_loopback() for _ in range(2)]
+    env = {"DLO_CONNECT": f"tcp/127.0.0.1:{free_port()}", "DLO_UR_SIM_HOST_0": hosts[0], "DLO_UR_SIM_HOST_1": hosts[1]}
+    with tempfile.TemporaryDirectory() as tmp:
+        goals, run_dir = Path(tmp) / "goals.json", Path(tmp) / "run"
+        made = dlo("goals", "make", "--task", "3d", "--dlo", "test", "--count", "1", "--seed", "2", "--out", str(goals),
+                   env=env)
+        if made.returncode != 0:
+            print(made.stdout + made.stderr)
+            return 1
+        up = dlo("up", "--task", "3d", "--robot", "ur-sim", "--realtime", "--run-dir", str(run_dir),
+                 "--record-dir", str(Path(tmp) / "rec"), env=env)
+        if up.returncode != 0:
+            print(up.stdout + up.stderr)
+            return 1
+        try:
+            rates = rates_during_goal(hosts, goals, env)
+            home = dlo("robot", "home", env=env)
+            print(f"  home: {home.stdout.strip() or home.stderr.strip()}")
+            latencies = command_latencies_ms(hosts[0], env, args.trials)
+        finally:
+            dlo("down", "--run-dir", str(run_dir), env=env)
+    slowest = min(r for r, _ in rates)
+    for host, (rate, late) in zip(hosts, rates):
+        print(f"stand-in {host}: {rate:.1f} Hz over the goal ({late} cycles late by more than a period)")
+    print(f"rate: slowest stand-in {slowest:.1f} Hz, target {RATE_HZ:g} Hz: ratio {slowest / RATE_HZ:.3f}, "
+          f"{verdict(slowest >= 0.99 * RATE_HZ)}")
+    p50, p99 = percentile(latencies, 50), percentile(latencies, 99)
+    print(f"command put -> arm moving ({len(latencies)} trials): p50 {p50:.1f} ms, p99 {p99:.1f} ms, max "
+          f"{max(latencies):.1f} ms; target p99 <= {LATENCY_P99_MS:g} ms: ratio {p99 / LATENCY_P99_MS:.2f}, "
+          f"{verdict(p99 <= LATENCY_P99_MS)}")
+    return 0 if slowest >= 0.99 * RATE_HZ and p99 <= LATENCY_P99_MS else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
