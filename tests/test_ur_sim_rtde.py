@@ -72,8 +72,8 @@ def test_the_watchdog_stops_the_program_and_the_arm_when_not_kicked(arm):
     assert wait_until(lambda: sim.status()["tcp_speed_m_s"] > 0.0, 1.0)
     assert wait_until(lambda: not control.isProgramRunning(), 1.0)
     assert 0.15 < time.monotonic() - last_write < 0.6  # 1 / 5 Hz after the last write
-    status = sim.status()
-    assert "watchdog" in status["program_stop_reason"] and status["tcp_speed_m_s"] == 0.0
+    assert "watchdog" in sim.status()["program_stop_reason"]
+    assert wait_until(lambda: not sim.status()["moving"], 0.1)  # braking at 10 m/s² from 0.03 m/s: 3 ms
     assert not control.speedL([0.0, 0.03, 0.0, 0.0, 0.0, 0.0], 1.0, 0.0)  # no program: refused
     assert control.reuploadScript() and wait_until(control.isProgramRunning, 2.0)
 
