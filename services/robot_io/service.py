@@ -37,7 +37,7 @@ from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
 from services.rate_limit import RateLimit
 from services.robot_io.command_gate import CommandGate
-from services.realtime import Realtime
+from services.realtime import Realtime, enter_realtime
 from services.robot_io.pose_servo import PoseServo, end_poses_reached, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 
@@ -202,6 +202,13 @@ class RobotIO:
         """One step toward home (the homing under way), or its end."""
         homing = self._homing
         answer = dict(request_id=homing.request.request_id, operation="home", accepted=True)
+        fault = self.robot.fault
+        if fault:  # a fault ends homing: after the clear nothing moves until a new request
+            self._homing = None
+            self._respond(RobotResponse(**answer, done=False, reason=f"homing ended by a fault ({fault}) after "
+                                                                     f"{homing.moved_s:.1f} s; clear it, then ask again"))
+            self.apply(np.zeros(self.task.n), duration_s, None, publish_at_mono_s)
+            return
         r_dot = homing.velocity(self.robot, self.robot.get_state())
         if r_dot is None or homing.moved_s >= self.cfg.home_timeout_s:
             self._homing = None
@@ -341,6 +348,8 @@ def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threadi
           realtime: Realtime | None = None) -> None:
     """Connect the robot, run the service until SIGINT/SIGTERM (or `stop`), then stop and disconnect it;
     `realtime`: see services/realtime.py."""
+    if realtime is not None:  # before connect(): the threads a backend starts there (ur-rtde's receivers) inherit it
+        enter_realtime(cfg.name, realtime)
     robot.connect()
     stopped = False
 
