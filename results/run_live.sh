@@ -8,7 +8,8 @@
 # Writes results/live-T[-random-SEED]/{goals.txt,run.png} (and goals.json for a drawn object).
 set -e
 task=${1:-2d}; count=${2:-10}; seed=${3:-}
-C=tcp/127.0.0.1:7613
+case $task in 2d) port=7613;; 3d) port=7614;; *) port=7615;; esac  # a port per task: two can run side by side
+C=tcp/127.0.0.1:$port
 if [ -n "$seed" ]; then
   out=results/live-$task-random-$seed; object="--dlo-seed $seed"; goals=$out/goals.json
 else
