@@ -75,8 +75,12 @@ def bus(bus_config):
 def goal_2d_file(tmp_path_factory) -> Path:
     """`dlo goals make --task 2d --dlo test --count 1 --seed 2`: the one 2D goal the stack tests send, made once
     per session (each of them made it again before)."""
-    path = tmp_path_factory.mktemp("goal-2d") / "goals.json"
-    made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
+    return make_goal_file(tmp_path_factory.mktemp("goal-2d") / "goals.json", "2d")
+
+
+def make_goal_file(path: Path, task: str) -> Path:
+    """`dlo goals make --task TASK --dlo test --count 1 --seed 2 --out PATH`, in a process of its own."""
+    made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", task, "--dlo", "test",
                            "--count", "1", "--seed", "2", "--out", str(path)], cwd=ROOT, capture_output=True, text=True,
                           timeout=300)
     assert made.returncode == 0, made.stdout + made.stderr

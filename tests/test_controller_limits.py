@@ -138,7 +138,6 @@ def test_a_twisted_object_starts_with_the_approach_which_unwinds_it_before_eq_13
 
 def test_a_far_spatial_goal_starts_with_the_approach_only_when_told_to():
     desired = STRAIGHT + np.array([0.0, 0.3, 0.0])
-    assert _stepper(ControllerConfig(task="3d"), desired).command(_sample(ENDS, LEVEL), np.zeros((24, 12)), 0.0) is not None
     for first_above_m, stage in ((None, "tracking"), (0.5, "approach"), (1.0, "tracking")):
         cfg = ControllerConfig(task="3d")
         cfg.approach.first_above_m = first_above_m

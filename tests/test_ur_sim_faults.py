@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, free_port, wait_until
+from conftest import ROOT, free_port, make_goal_file, wait_until
 from services.launcher.supervisor import read_state
 from services.ur_sim.server import send_fault
 from ur_sim_stand_in import random_loopback
@@ -105,12 +105,7 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def goals(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("goals") / "goals.json"
-    made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "real2d", "--dlo", "test",
-                           "--count", "1", "--seed", "2", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
-    assert made.returncode == 0, made.stdout + made.stderr
-    return out
+    return make_goal_file(tmp_path_factory.mktemp("goals") / "goals.json", "real2d")
 
 
 @pytest.fixture(scope="module")

@@ -298,25 +298,20 @@ def run_sequence(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int]
     return cases
 
 
-def _sequence_job(job: tuple) -> list[dict]:
-    cfg_json, goals_path, indices = job
+def _sequence_job(job: tuple) -> tuple[int, list[dict]]:
+    i, cfg_json, goals_path, indices = job
     import torch
 
     torch.set_num_threads(1)
-    return run_sequence(EvalConfig.model_validate_json(cfg_json), goals_path, indices)
+    return i, run_sequence(EvalConfig.model_validate_json(cfg_json), goals_path, indices)
 
 
 def run_sequences(jobs: list[tuple[EvalConfig, Path, Iterable[int]]], pool: WorkerPool) -> list[list[dict]]:
     """Several sequences (config, goals file, indices), each on one object, side by side on `pool`: each
     sequence's cases, in the order of `jobs`."""
-    packed = [(i, (cfg.model_dump_json(), str(Path(path).resolve()), [int(k) for k in indices]))
+    packed = [(i, cfg.model_dump_json(), str(Path(path).resolve()), [int(k) for k in indices])
               for i, (cfg, path, indices) in enumerate(jobs)]
-    return ordered(pool.imap(_indexed_sequence_job, packed), len(packed))
-
-
-def _indexed_sequence_job(job: tuple) -> tuple[int, list[dict]]:
-    i, inner = job
-    return i, _sequence_job(inner)
+    return ordered(pool.imap(_sequence_job, packed), len(packed))
 
 
 def run_cases(cfg: EvalConfig, goals_path: str | Path, indices: Iterable[int], pool: WorkerPool | None = None,

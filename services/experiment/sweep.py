@@ -134,17 +134,19 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
     objects = sweep_objects(cfg.source, cfg.objects, cfg.seed)
     runs: dict[tuple[str, int], dict] = {}
     with WorkerPool(cfg.workers, ray) as pool:  # one for the whole sweep: its workers start once
-        goals_paths = []
+        goals_paths, goal_counts = [], []
         for k, dlo in enumerate(objects):
             goals_path = out / "objects" / f"obj-{k}" / "goals.json"
             if not goals_path.exists():
                 goals_path.parent.mkdir(parents=True, exist_ok=True)
                 make_goals(cfg.task, dlo, cfg.goals_per_object, seed=cfg.seed + k, pool=pool,
                            physics=cfg.physics).save(goals_path)
-            if load_goals(goals_path).physics != cfg.physics:
-                raise ValueError(f"{goals_path} was made on the {load_goals(goals_path).physics} twin, this sweep "
-                                 f"runs {cfg.physics}: another --out")
+            gf = load_goals(goals_path)
+            if gf.physics != cfg.physics:
+                raise ValueError(f"{goals_path} was made on the {gf.physics} twin, this sweep runs {cfg.physics}: "
+                                 "another --out")
             goals_paths.append(goals_path)
+            goal_counts.append(len(gf.goals))
         todo = []
         for k, dlo in enumerate(objects):
             for method in cfg.methods:
@@ -155,8 +157,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                 else:
                     todo.append((method, k))
         if cfg.sequence:  # each object's sequence is one job: the objects run side by side
-            jobs = [(_eval_config(cfg, method), goals_paths[k], range(len(load_goals(goals_paths[k]).goals)))
-                    for method, k in todo]
+            jobs = [(_eval_config(cfg, method), goals_paths[k], range(goal_counts[k])) for method, k in todo]
             for (method, k), cases in zip(todo, run_sequences(jobs, pool)):
                 for case in cases:
                     on_case(method, objects[k].name, case)
@@ -164,8 +165,7 @@ def run_sweep(cfg: SweepConfig, out: Path, ray: str | None = None, command: str 
                 on_run(method, objects[k].name, runs[method, k])
         else:
             for method, k in todo:
-                gf = load_goals(goals_paths[k])
-                cases = run_cases(_eval_config(cfg, method), goals_paths[k], range(len(gf.goals)), pool,
+                cases = run_cases(_eval_config(cfg, method), goals_paths[k], range(goal_counts[k]), pool,
                                   lambda case, method=method, k=k: on_case(method, objects[k].name, case))
                 runs[method, k] = _write_run(cfg, out, method, k, objects[k], goals_paths[k], cases, command)
                 on_run(method, objects[k].name, runs[method, k])
