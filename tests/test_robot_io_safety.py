@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.robot_io.safety import SafetyLimits, apply_safety
+from services.robot_io.safety import SafetyLimits, apply_safety, restore_separation
 from services.robot_io.twin import TwinConfig, TwinRobot
 
 TASK2D, REAL2D = task_spec("2d"), task_spec("real2d")
@@ -51,6 +51,21 @@ def test_with_one_end_fixed_only_the_moving_end_gives_way():
     applied, reasons = apply_safety(REAL2D, [-0.1, 0.03, 0.2], ends, limits, 0.1)
     assert applied == pytest.approx([-0.05, 0.03, 0.2])
     assert reasons
+
+
+def test_ends_held_too_far_apart_are_brought_back_at_the_given_rate():
+    twists = np.zeros((2, 6))
+    twists[:, 1] = 0.03  # a sideways move of both ends: separation rate 0
+    stretched = np.array([[-0.25, 0.0, 0.0], [0.25, 0.0, 0.0]])  # 0.50 m, limit 0.46
+    out, reasons = restore_separation(twists, stretched, (True, True), LIMITS, rate_m_s=0.02)
+    assert out[:, 0] == pytest.approx([0.01, -0.01]) and out[:, 1] == pytest.approx([0.03, 0.03])
+    assert "brought in at 0.020 m/s" in reasons[0]
+    out, _ = restore_separation(twists, stretched, (True, False), LIMITS, rate_m_s=0.02)
+    assert out[:, 0] == pytest.approx([0.02, 0.0])  # a fixed end does not give way
+    closing = twists.copy()
+    closing[0, 0], closing[1, 0] = 0.02, -0.02  # already coming in faster: untouched
+    assert restore_separation(closing, stretched, (True, True), LIMITS, 0.02) == (closing, [])
+    assert restore_separation(twists, ENDS, (True, True), LIMITS, 0.02) == (twists, [])  # within the range
 
 
 def test_the_ends_are_kept_from_running_into_each_other():

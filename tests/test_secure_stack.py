@@ -57,7 +57,11 @@ def test_a_secure_stack_comes_up_with_clients_only_and_keeps_its_secrets(tmp_pat
     secrets = secrets_of(credentials)
     kept = (credentials, ca_dir_of(credentials))
     outside = [p for p in tmp_path.rglob("*") if p.is_file() and not any(k in p.parents for k in kept)]
-    assert any(p.suffix == ".mcap" for p in outside) and (run_dir / "state.json") in outside
+    recorded = sorted(p.name for p in rec.glob("*"))
+    why = f"recordings {recorded}; {down.stdout}; " + "".join(
+        line for line in (run_dir / "supervisor.log").read_text().splitlines(keepends=True) if "recorder" in line)
+    assert any(p.suffix == ".mcap" for p in outside), why  # finished, not left as .mcap.part
+    assert (run_dir / "state.json") in outside
     for path in outside:
         data = path.read_bytes()
         assert not any(s in data for s in secrets), f"a secret in {path}"

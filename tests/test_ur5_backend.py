@@ -122,6 +122,15 @@ def test_the_shared_over_stretch_guard_applies(rigs):
     assert robot.send_action(np.array([0.03, 0.0, 0.0])).r_dot[0] == pytest.approx(0.03)
 
 
+def test_an_arm_found_beyond_the_separation_range_is_brought_back_in(rigs):
+    robot, (arm,) = rigs(separation_return_m_s=0.02)
+    place(arm, [0.3 - robot.limits.max_separation_m - 0.01, 0.0, 0.02], TURNED)  # 1 cm too far from the clamp
+    applied = robot.send_action(np.array([0.0, 0.03, 0.0]))  # sideways: separation rate 0 asked
+    assert applied.r_dot[:2] == pytest.approx([0.02, 0.03]) and any("over-stretched" in r for r in applied.reasons)
+    np.testing.assert_allclose(arm.args("speedL")[-1][0][:3], twist_table_to_base([0.02, 0.03, 0, 0, 0, 0], TURNED)[:3],
+                               atol=1e-12)
+
+
 def test_pose_outside_the_robots_safety_limits_is_not_commanded(rigs):
     robot, (arm,) = rigs()
     robot.send_action(np.array([0.0, -0.02, 0.0]))  # table -y = base +x

@@ -105,6 +105,11 @@ def clip_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[boo
     return out, [f"{why}: separation rate {rate:+.3f} -> {new_rate:+.3f} m/s at {dist:.3f} m (limit {limit:.3f} m)"]
 
 
+def translating_ends(task: TaskSpec) -> tuple[bool, bool]:
+    """Per end: does the task translate it?"""
+    return tuple(any(a not in ANGULAR_AXES for a in axes) for axes in task.end_axes)
+
+
 def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimits,
                  dt_s: float) -> tuple[np.ndarray, list[str]]:
     """The velocity to apply for `dt_s` and why it differs from `r_dot` (empty: unchanged).
@@ -114,7 +119,7 @@ def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimi
     r, reasons = clip_speeds(task, r, limits)
     ends_pos = np.asarray(ends_pos, dtype=float)
     twists = end_twists(task, r)
-    movable = tuple(any(a not in ANGULAR_AXES for a in axes) for axes in task.end_axes)
+    movable = translating_ends(task)
     twists, why = clip_separation(twists, ends_pos, movable, limits, dt_s)
     reasons += why
     twists, why = clip_workspace(twists, ends_pos, limits, dt_s)  # last: the box is a hard limit
@@ -124,6 +129,29 @@ def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimi
         reasons.append("translation stopped: workspace edge and separation limit conflict")
     twists, why = slow_translation(twists, limits)
     return task_vector(task, twists), reasons + why
+
+
+def restore_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[bool, bool], limits: SafetyLimits,
+                       rate_m_s: float) -> tuple[np.ndarray, list[str]]:
+    """Bring ends held further apart than `max_separation_m` back within it at `rate_m_s`, shared by the
+    movable ends (real arms: two speedL that start a few ms apart, or speed changes under an acceleration
+    bound, move the ends apart a little even when the separation rate asked for is zero; a taut object
+    would be pulled off its grippers by the sum)."""
+    chord = ends_pos[1] - ends_pos[0]
+    dist = float(np.linalg.norm(chord))
+    if dist <= limits.max_separation_m or not any(movable):
+        return twists, []
+    u = chord / dist
+    rate = float((twists[1, :3] - twists[0, :3]) @ u)
+    if rate <= -rate_m_s:
+        return twists, []
+    excess = rate + rate_m_s
+    out = twists.copy()
+    share = np.array(movable, dtype=float) / sum(movable)
+    out[0, :3] += share[0] * excess * u
+    out[1, :3] -= share[1] * excess * u
+    return out, [f"over-stretched: {dist:.3f} m apart (limit {limits.max_separation_m:.3f} m), brought in at "
+                 f"{rate_m_s:.3f} m/s"]
 
 
 def slow_translation(twists: np.ndarray, limits: SafetyLimits) -> tuple[np.ndarray, list[str]]:

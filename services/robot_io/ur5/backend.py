@@ -25,10 +25,10 @@ from typing import Any, Callable
 import numpy as np
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import end_twists
+from services.robot_io.kinematics import end_twists, task_vector
 from services.robot_io.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
-from services.robot_io.safety import SafetyLimits, apply_safety, check_command
+from services.robot_io.safety import SafetyLimits, apply_safety, check_command, restore_separation, translating_ends
 from services.robot_io.ur5.config import UR5Config
 from services.robot_io.ur5.driver import RtdeDriver, UR5SetupError
 from services.robot_io.ur5.frames import (
@@ -263,6 +263,10 @@ class UR5Robot(Robot):
         # a real arm keeps its last speedL until the deadman stops it: guard the box and separation that far
         horizon_s = max(duration_s, self.config.deadman_s)
         r, why = apply_safety(self.task, r, ends_pos, self.limits, horizon_s)
+        reasons += why
+        twists, why = restore_separation(end_twists(self.task, r), ends_pos, translating_ends(self.task), self.limits,
+                                         self.config.separation_return_m_s)
+        r = task_vector(self.task, twists)
         reasons += why
         twists = end_twists(self.task, r)
         xds = [twist_table_to_base(twists[arm.end], arm.base_from_table) for arm in self._arms]

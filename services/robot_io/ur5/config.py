@@ -102,6 +102,9 @@ class UR5Config(BaseModel):
                                                    description="their orientations, table frame (None: level, along +x)")
     tcp_from_end_rotvec: Vec3 = Field(default_factory=lambda: [math.pi, 0.0, 0.0],
                                       description="R_tcp_end as a rotation vector, rad: turns the TCP frame into the end frame")
+    separation_return_m_s: Annotated[float, Field(gt=0, le=0.1)] = Field(
+        0.02, description="ends found further apart than the rig's separation range are brought back within it "
+                          "at this rate, m/s (a taut object held by two arms)")
     stop_deceleration_m_s2: Annotated[float, Field(gt=0, le=20.0)] = Field(5.0, description="speedStop deceleration, m/s²")
     deadman_s: Annotated[float, Field(gt=0, le=2.0)] = Field(0.3, description="no command for this long → speedStop, s")
     watchdog_min_frequency_hz: Annotated[float, Field(gt=0, le=100)] = Field(
