@@ -22,9 +22,11 @@ lock:
 	{ sed -n '1,/^[^#]/{/^#/p}' $(LOCK); .venv-lock/bin/python -m pip freeze --exclude-editable | sed 's/^torch==\(.*\)+cpu$$/torch==\1/'; } > $(LOCK).new
 	mv $(LOCK).new $(LOCK) && rm -rf .venv-lock
 
-# Every test, the 20 slowest timed (CI runs this); test-fast leaves out the `slow` and `stack` ones while editing.
+# Every test, the 20 slowest timed (CI runs this), three at a time: most of them wait on processes and the
+# bus rather than compute (worksteal: a worker that runs out takes tests from a busy one); test-fast leaves
+# out the `slow` and `stack` ones while editing.
 test: setup
-	$(PY) -m pytest -q --durations=20
+	$(PY) -m pytest -q -n 3 --dist worksteal --durations=20
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not slow and not stack"

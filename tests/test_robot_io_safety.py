@@ -66,6 +66,9 @@ def test_ends_held_too_far_apart_are_brought_back_at_the_given_rate():
     closing[0, 0], closing[1, 0] = 0.02, -0.02  # already coming in faster: untouched
     assert restore_separation(closing, stretched, (True, True), LIMITS, 0.02) == (closing, [])
     assert restore_separation(twists, ENDS, (True, True), LIMITS, 0.02) == (twists, [])  # within the range
+    still = np.zeros((2, 6))
+    still[0, 5] = 0.2  # turning in place only: no translation to correct, the ends stay where they are
+    assert restore_separation(still, stretched, (True, True), LIMITS, 0.02) == (still, [])
 
 
 def test_the_ends_are_kept_from_running_into_each_other():

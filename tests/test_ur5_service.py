@@ -42,11 +42,11 @@ def test_dry_run_logs_speedl_and_the_twin_moves(router, bus, tmp_path):
     try:
         assert wait_until(lambda: state.value is not None and features.value is not None, 30), log.read_text()
         start_end, start_features = np.array(state.value.ends_pos[0]), np.array(features.value.positions)
-        r_dot = [0.02, 0.01, 0.1]
+        r_dot = [0.03, 0.01, 0.1]  # toward the clamp faster than an over-stretched start is brought in
         drive(bus, r_dot, 12)
         assert wait_until(lambda: state.value.r_dot_applied == pytest.approx(r_dot), 5)
         moved = np.array(state.value.ends_pos[0]) - start_end
-        assert moved[0] > 0.01 and moved[1] > 0.005  # about 1.2 s at 2 and 1 cm/s
+        assert moved[0] > 0.015 and moved[1] > 0.005  # about 1.2 s at 3 and 1 cm/s
         assert np.max(np.abs(np.array(features.value.positions) - start_features)) > 0.005
     finally:
         code = stop_process(proc)
@@ -55,7 +55,7 @@ def test_dry_run_logs_speedl_and_the_twin_moves(router, bus, tmp_path):
     calls = [(np.array([float(v) for v in m.group(1).split(",")]), float(m.group(2))) for m in SPEEDL.finditer(text)]
     assert len(calls) >= 8, text
     for xd, acc in calls:  # the table twist in the base frame of the turned table
-        np.testing.assert_allclose(xd, [-0.01, 0.02, 0, 0, 0, 0.1], atol=1e-4)
+        np.testing.assert_allclose(xd, [-0.01, 0.03, 0, 0, 0, 0.1], atol=1e-4)
         assert acc == 0.5
     tail = text[text.rindex("speedL("):]
     assert tail.index("speedStop(") < tail.index("stopScript()")  # and on the way out

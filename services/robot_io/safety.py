@@ -134,13 +134,13 @@ def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimi
 def restore_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[bool, bool], limits: SafetyLimits,
                        rate_m_s: float) -> tuple[np.ndarray, list[str]]:
     """Bring ends held further apart than `max_separation_m` back within it at `rate_m_s`, shared by the
-    movable ends (real arms: two speedL that start a few ms apart, or speed changes under an acceleration
+    movable ends while they translate (real arms: two speedL that start a few ms apart, or speed changes under an acceleration
     bound, move the ends apart a little even when the separation rate asked for is zero; a taut object
     would be pulled off its grippers by the sum)."""
     chord = ends_pos[1] - ends_pos[0]
     dist = float(np.linalg.norm(chord))
-    if dist <= limits.max_separation_m or not any(movable):
-        return twists, []
+    if dist <= limits.max_separation_m or not any(movable) or not np.any(twists[:, :3]):
+        return twists, []  # in range, or not translating: an arm asked to hold still holds still
     u = chord / dist
     rate = float((twists[1, :3] - twists[0, :3]) @ u)
     if rate <= -rate_m_s:
