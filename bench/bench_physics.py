@@ -20,7 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import verdict  # noqa: E402
 from services.experiment.physics_gap import end_trajectory  # noqa: E402
-from services.robot_io.physics import PHYSICS, make_twin  # noqa: E402
+from services.core.choices import PHYSICS
+from services.robot_io.physics import make_twin  # noqa: E402
 from services.robot_io.twin import resolve_one  # noqa: E402
 
 TARGETS = {"2d": 12.0, "3d": 7.0}

@@ -26,9 +26,9 @@ import numpy as np
 from common import percentile, verdict
 from services.robot_io.motion import RandomMotion
 from services.robot_io.twin import TwinConfig, TwinRobot, resolve_one
-from services.vision.frames import decode_frame, encode_frame
+from services.core.frames import decode_frame, encode_frame
 from services.vision.pipeline import VisionConfig, VisionPipeline
-from services.vision.twin_camera import TwinCamera
+from services.robot_io.twin.camera import TwinCamera
 
 TARGET_CORE_MS = 10.0
 

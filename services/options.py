@@ -8,7 +8,8 @@ from pathlib import Path
 import click
 
 from services.bus.config import DEFAULT_CONNECT, BusConfig, stack_role_file
-from services.robot_io.physics import DEFAULT_PHYSICS, PHYSICS
+from services.core.choices import DEFAULT_PHYSICS, PHYSICS
+from services.flags import given
 
 
 ray_option = click.option(
@@ -46,27 +47,6 @@ def check_twin_cameras(task: str, cameras: int) -> None:
     if cameras > 1 and task != "3d":
         raise click.BadParameter("--cameras 2 is for --task 3d (the twin's side view of the hanging object)",
                                  param_hint="--cameras")
-
-
-def given(name: str) -> bool:
-    """Whether option `name` of the running command came from the command line or its environment variable."""
-    source = click.get_current_context().get_parameter_source(name)
-    return source not in (None, click.core.ParameterSource.DEFAULT)
-
-
-def given_fields(values: dict[str, object], paths: dict[str, str]) -> dict:
-    """The config fields of the options that were given, nested by their dotted paths: with paths
-    {"alpha": "law.alpha"}, a given --alpha 0.5 is {"law": {"alpha": 0.5}}. Lay it over a --config file's
-    fields: a flag that was not given never overrides the file."""
-    out: dict = {}
-    for name, path in paths.items():
-        if given(name):
-            *parents, leaf = path.split(".")
-            tree = out
-            for p in parents:
-                tree = tree.setdefault(p, {})
-            tree[leaf] = values[name]
-    return out
 
 
 def bus_options(func=None, *, default_mode: str = "peer"):

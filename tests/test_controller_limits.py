@@ -15,7 +15,7 @@ from services.controller.step import GoalStepper, Sample
 from services.controller.twist import (TwistLimit, twist_rate_row, unwrapped_twist_rad, untwist_velocity,
                                        wrapped_twist_rad)
 from services.controller.validation import ObjectLimits, validate_goal
-from services.robot_io.kinematics import end_twists, quat_from_rotvec, quat_from_yaw
+from services.core.kinematics import end_twists, quat_from_rotvec, quat_from_yaw
 
 SPEC = task_spec("3d")
 ENDS = np.array([[-0.3, 0.0, 0.8], [0.3, 0.0, 0.8]])
@@ -48,7 +48,7 @@ def test_a_planar_arc_with_its_grippers_along_its_tangents_is_untwisted():
 
 
 def _roll_about_own_x(q: np.ndarray, angle: float) -> np.ndarray:
-    from services.robot_io.kinematics import quat_multiply
+    from services.core.kinematics import quat_multiply
 
     return quat_multiply(q, quat_from_rotvec(np.array([angle, 0.0, 0.0])))
 

@@ -15,9 +15,9 @@ from services.controller.stuck import StuckCheck, stalled, stuck_reason
 from services.experiment.config import EvalConfig
 from services.experiment.runner import run_case, run_sequence
 from services.robot_io.goals import GoalsFile, make_goals
-from services.robot_io.kinematics import quat_from_yaw, x_axis
+from services.core.kinematics import quat_from_yaw, x_axis
 from services.robot_io.parallel import cached_twin
-from services.robot_io.pose_servo import end_poses_reached, shape_end_poses
+from services.core.pose_servo import end_poses_reached, shape_end_poses
 from services.robot_io.twin.catalogue import resolve_one
 
 SPEC = task_spec("2d")

@@ -22,7 +22,7 @@ from services.bus import Bus
 from services.bus.lifecycle import run_service
 from services.bus.inbox import Inbox
 from services.controller.config import ControllerConfig
-from services.controller.control_law import axis_limits, is_safe_command
+from services.core.bounds import axis_limits, is_safe_command
 from services.controller.service import ControllerService
 from tests.conftest import wait_until
 

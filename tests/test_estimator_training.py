@@ -105,6 +105,10 @@ def test_train_and_eval_commands(tmp_path, field_2d):
     meta = torch.load(out, weights_only=True)["meta"]
     assert meta["data"]["file"] == "train-2d.npz" and len(meta["data"]["sha256"]) == 64
     assert meta["train_samples"] == 1350                        # 10 % held out
+    held = runner.invoke(main, ["train", "--data", str(train_file), "--val-data", str(test_file), "--out",
+                                str(tmp_path / "held.pt"), "--q", "16", "--epochs", "2", "--threads", "1", "--quiet"])
+    assert held.exit_code == 0, held.output  # a validation file of its own: all 1500 samples train
+    assert torch.load(tmp_path / "held.pt", weights_only=True)["meta"]["train_samples"] == 1500
     r = runner.invoke(main, ["model", "eval", "--task", "2d", "--model", str(out), "--data", str(test_file)])
     assert r.exit_code == 0, r.output
     result = json.loads(r.output.strip().splitlines()[-1])

@@ -11,11 +11,11 @@ from schemas.messages import JacobianRequest, Transition
 from schemas.tasks import task_spec
 from services.controller.start_phase import StartPhase, current_chord_pose, goal_chord_pose, start_velocity
 from services.experiment.cli import parse_cases
-from services.robot_io.pose_servo import PoseServo as ReplayConfig, pose_velocity as replay_velocity
+from services.core.pose_servo import PoseServo as ReplayConfig, pose_velocity as replay_velocity
 from services.experiment.report import markdown_table, summarize
 from services.experiment.runner import bend_sign, last_window
 from services.experiment.wls import WLSConfig, WLSJacobian, probe_schedule, wls_fit
-from services.robot_io.kinematics import quat_from_yaw, yaw_from_quat
+from services.core.kinematics import quat_from_yaw, yaw_from_quat
 
 
 def case(index, errors_cm, period=0.1, **extra):

@@ -9,7 +9,7 @@ from schemas.tasks import task_spec
 from services.controller.config import ControllerConfig
 from services.controller.step import GoalStepper, Sample, avoid_blocked, refused, transition
 from services.controller.validation import ValidGoal
-from services.robot_io.kinematics import quat_from_yaw
+from services.core.kinematics import quat_from_yaw
 
 SPEC = task_spec("2d")
 LIMITS = np.array([0.1, 0.1, 0.5, 0.1, 0.1, 0.5])

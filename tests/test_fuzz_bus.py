@@ -28,7 +28,7 @@ from services.launcher.supervisor import pid_alive, read_state
 from services.recorder.reader import message_counts
 from services.recorder.records import classify, invalid_topic
 from services.robot_io.goals import load_goals
-from services.rig_limits import twin_rig
+from services.core.rig_limits import twin_rig
 
 KEYS = {f"dlo/sim/{concrete_suffix(k)}": k for k in keys.ALL_KEYS}
 SERVICES = ("router", "recorder", "robot_io", "estimator", "controller")

@@ -7,7 +7,7 @@ import pytest
 
 from schemas.tasks import task_spec
 from services.controller.mppi import MPPI, MPPIConfig, dof_to_twist_matrix, path_integral_weights
-from services.robot_io.kinematics import end_twists
+from services.core.kinematics import end_twists
 
 
 def test_weights_are_uniform_for_equal_costs_and_favour_the_cheapest():

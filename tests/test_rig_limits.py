@@ -6,7 +6,7 @@ import pytest
 from pydantic import ValidationError
 
 from services.controller.config import ControllerConfig
-from services.rig_limits import RigLimits, real_rig, twin_rig
+from services.core.rig_limits import RigLimits, real_rig, twin_rig
 from services.robot_io.twin import TwinConfig
 from services.robot_io.ur5.backend import UR5Robot
 from services.robot_io.ur5.config import UR5Config

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.robot_io.kinematics import (end_twists, integrate_pose, quat_from_rotvec, quat_from_yaw,
+from services.core.kinematics import (end_twists, integrate_pose, quat_from_rotvec, quat_from_yaw,
                                           quat_multiply, rotvec_from_quat, task_vector, x_axis, yaw_from_quat)
 from services.robot_io.motion import MotionConfig, RandomMotion, acceptable, region_violation
 

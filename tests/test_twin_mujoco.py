@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.robot_io.kinematics import x_axis
+from services.core.kinematics import x_axis
 from services.robot_io.twin import DLOParams, resolve_one
 from services.robot_io.twin_mujoco import MujocoTwinConfig, MujocoTwinRobot
 from services.robot_io.twin_mujoco.model import cable_layout, cable_moduli, section_radii

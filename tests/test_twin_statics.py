@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.robot_io.kinematics import x_axis
+from services.core.kinematics import x_axis
 from services.robot_io.twin import DLOParams, TwinConfig, TwinRobot
 from elastica import solve
 

@@ -14,7 +14,7 @@ import pytest
 import ur5_fake
 from conftest import ROOT, wait_until
 from schemas.tasks import SPATIAL, TaskSpec, task_spec
-from services.rig_limits import real_rig
+from services.core.rig_limits import real_rig
 from services.robot_io.ur5.backend import UR5Robot
 from services.robot_io.ur5.config import ArmFrame, FixedEnd, TableFile, UR5Config
 from services.robot_io.ur5.driver import UR5SetupError

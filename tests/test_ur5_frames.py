@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import SPATIAL, TaskSpec, task_spec
-from services.robot_io.kinematics import end_twists
+from services.core.kinematics import end_twists
 from services.robot_io.ur5.frames import (
     end_pose_to_tcp_pose,
     matrix_to_rotvec,

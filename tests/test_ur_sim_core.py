@@ -156,7 +156,8 @@ def test_rtde_recipes_pack_and_unpack():
 def test_the_stand_in_rig_holds_the_twins_ends_at_its_start(task):
     from schemas.tasks import task_spec
     from services.robot_io.ur5.frames import moving_ends, tcp_pose_to_end_pose
-    from services.ur_sim.rig import TCP_FROM_END_ROTVEC, start_pose, stand_in, table_file, twin_config
+    from services.robot_io.ur5.stand_in_rig import TCP_FROM_END_ROTVEC, start_pose, table_file, twin_config
+    from services.ur_sim.rig import stand_in
 
     twin = twin_config(task)
     pos, quat = start_pose(twin)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.rig_limits import RigLimits
+from services.core.rig_limits import RigLimits
 from services.robot_io.ur5.backend import UR5Robot
 from services.robot_io.ur5.config import ArmFrame, FixedEnd, TableFile, UR5Config
 from services.ur_sim.config import HOME_Q_RAD, SafetyPlane, UrSimConfig

@@ -14,7 +14,7 @@ from services.vision.calib_views import (BOARD, SQUARE_M, TABLE_BOARD_ORIGIN_M, 
                                          render_calibration_views, write_views)
 from services.vision.calibration import (Calibration, board_on_table, calibrate_intrinsics, pose_from_board,
                                          pose_from_points)
-from services.vision.camera import backproject_to_plane, look_at
+from services.core.camera import backproject_to_plane, look_at
 
 
 @pytest.fixture(scope="module")

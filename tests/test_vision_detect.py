@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from services.vision.camera import (CameraModel, backproject_to_plane, backproject_with_depth, depth_along_axis,
+from services.core.camera import (CameraModel, backproject_to_plane, backproject_with_depth, depth_along_axis,
                                     intrinsics_from_fov, look_at)
 from services.vision.detect import DetectorConfig, detect_blobs
-from services.vision.frames import Frame, decode_frame, encode_frame
+from services.core.frames import Frame, decode_frame, encode_frame
 from services.vision.pipeline import VisionConfig, VisionPipeline
 
 RADIUS_M = 0.011

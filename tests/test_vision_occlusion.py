@@ -8,11 +8,11 @@ import pybullet as pb
 import pytest
 
 from services.vision.check import run_check
-from services.vision.frames import Frame, decode_frame
+from services.core.frames import Frame, decode_frame
 from services.vision.occlusion import (PARTIAL, WHOLE, Observations, assign_blobs, clamp_to_ball, fill_hidden,
                                        limit_links, track_through_occlusion)
 from services.vision.pipeline import VisionConfig, VisionPipeline
-from services.vision.twin_camera import TwinCamera
+from services.robot_io.twin.camera import TwinCamera
 from tests.test_vision_detect import PLANE_Z_M, RADIUS_M, arc_points, camera, draw_markers, ends_of
 from tests.test_vision_twin import twin2d  # noqa: F401 - the fixture
 

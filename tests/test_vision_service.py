@@ -11,7 +11,7 @@ import pytest
 
 from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, ServiceHealth
-from services.vision.twin_camera import TwinCamera, TwinCameraConfig
+from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 from tests.conftest import dlo_process, stop_process, wait_until
 from tests.test_vision_twin import connected_twin, twin2d  # noqa: F401 - twin2d: the fixture
 
@@ -129,7 +129,7 @@ def test_vision_service_fuses_the_frames_of_two_cameras_of_each_instant(router, 
 
 
 def test_camera_publisher_sends_frames_of_the_state_at_its_rate(bus, twin2d):
-    from services.vision.publisher import CameraPublisher
+    from services.robot_io.twin.camera_publisher import CameraPublisher
 
     frames = []
     bus.subscribe(keys.CAMERA_FRAME, frames.append)

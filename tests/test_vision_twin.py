@@ -8,7 +8,7 @@ import pytest
 from services.robot_io.twin import TwinConfig, TwinRobot, resolve_one
 from services.vision.check import run_check
 from services.vision.pipeline import VisionConfig, VisionPipeline
-from services.vision.twin_camera import TwinCamera
+from services.robot_io.twin.camera import TwinCamera
 
 
 def connected_twin(task: str):

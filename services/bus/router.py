@@ -12,7 +12,7 @@ import click
 from services.bus.config import DEFAULT_CONNECT, BusConfig, stack_role_file
 from services.bus.exposure import authenticates, exposure_refusal
 from services.bus.lifecycle import run_service, setup_logging
-from services.options import given
+from services.flags import given
 
 
 @click.command()

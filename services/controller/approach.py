@@ -2,7 +2,7 @@
 
 An operator's goal may lie far from where the last one left the object: eq. 13, with its error clipped,
 closes a large distance slowly and can settle in a local minimum on the way. The ends are instead driven
-straight to the poses the desired features imply (services/robot_io/pose_servo.shape_end_poses). In 3D
+straight to the poses the desired features imply (services/core/pose_servo.shape_end_poses). In 3D
 under gravity that puts the object near the goal's shape; a planar object keeps the side of its chord
 it bulges to while its ends move (it is only brought across by the crossing manoeuvre), so the approach
 follows the crossing, or starts a goal whose object is already bent to the goal's side. Pure functions.
@@ -14,8 +14,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.controller.control_law import axis_limits
-from services.robot_io.pose_servo import PoseServo
+from services.core.bounds import axis_limits
+from services.core.pose_servo import PoseServo
 
 
 class Approach(BaseModel):

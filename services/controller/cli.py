@@ -20,7 +20,8 @@ from services.bus.lifecycle import run_service, setup_logging
 from services.bus.operator import no_service, open_session
 from services.controller.config import ControlLaw, ControllerConfig
 from services.controller.validation import goal_id_of
-from services.options import bus_options, given, given_fields, realtime_option
+from services.flags import given, given_fields
+from services.options import bus_options, realtime_option
 from services.realtime import Realtime
 from services.tuned import controller_settings, merged
 

@@ -8,7 +8,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName, TaskSpec
-from services.controller.control_law import axis_limits, control_velocity
+from services.controller.control_law import control_velocity
+from services.core.bounds import axis_limits
 from services.controller.approach import Approach
 from services.controller.crossing import Crossing
 from services.controller.scoring import GoalScore
@@ -16,7 +17,7 @@ from services.controller.start_phase import StartPhase
 from services.controller.limits_in_law import StretchLimit
 from services.controller.stuck import StuckCheck
 from services.controller.twist import TwistLimit
-from services.rig_limits import twin_rig
+from services.core.rig_limits import twin_rig
 
 
 class ControlLaw(BaseModel):
@@ -93,7 +94,7 @@ class ControllerConfig(BaseModel):
     goals_burst: int = Field(10, ge=1, description="... and at most this many at once: a flood is rejected, with why")
 
     def workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """The workspace box (low, high), m: the rig's (services/rig_limits.py) unless set here."""
+        """The workspace box (low, high), m: the rig's (services/core/rig_limits.py) unless set here."""
         rig = twin_rig(self.task)
         return self.workspace_min_m or rig.workspace_min_m, self.workspace_max_m or rig.workspace_max_m
 

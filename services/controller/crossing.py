@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from services.controller.start_phase import ChordPose, wrap_angle
-from services.robot_io.kinematics import yaw_from_quat
+from services.core.kinematics import yaw_from_quat
 
 
 class Crossing(BaseModel):

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import task_vector
+from services.core.kinematics import task_vector
 
 
 class StretchLimit(BaseModel):

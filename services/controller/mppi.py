@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import AXIS_INDEX, integrate_pose
+from services.core.kinematics import AXIS_INDEX, integrate_pose
 
 Predict = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 

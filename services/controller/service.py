@@ -30,7 +30,7 @@ from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
 from services.bus.typed import Invalid, Latest
 from services.controller.config import ControllerConfig
-from services.controller.control_law import is_safe_command
+from services.core.bounds import is_safe_command
 from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.step import GoalStepper, Sample, sample_of
 from services.controller.pairing import SentCommands, StateHistory

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import task_vector, yaw_from_quat
+from services.core.kinematics import task_vector, yaw_from_quat
 
 
 class StartPhase(BaseModel):

@@ -24,7 +24,7 @@ import numpy as np
 from schemas.messages import EndEffectorState, FeaturePositions, JacobianRequest, Transition
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
-from services.controller.control_law import bound_velocity
+from services.core.bounds import bound_velocity
 from services.controller.pairing import capture_time_ns
 from services.controller.approach import is_bent
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
@@ -34,7 +34,7 @@ from services.controller.limits_in_law import separation_rate_row, within_limits
 from services.controller.stuck import stuck_reason
 from services.controller.twist import twist_rate_row, unwrapped_twist_rad, untwist_velocity, wrapped_twist_rad
 from services.controller.validation import ValidGoal, observed_length_m
-from services.robot_io.pose_servo import end_poses_reached, pose_velocity, shape_end_poses
+from services.core.pose_servo import end_poses_reached, pose_velocity, shape_end_poses
 
 _SIDES = {1: "left", -1: "right"}
 

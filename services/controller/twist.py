@@ -19,7 +19,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import task_vector, x_axis, y_axis
+from services.core.kinematics import task_vector, x_axis, y_axis
 
 
 class TwistLimit(BaseModel):

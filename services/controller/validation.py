@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import BaseModel, Field, ValidationError
 
 from schemas.messages import GoalShape
-from services.rig_limits import RigLimits
+from services.core.rig_limits import RigLimits
 
 
 class GoalRejected(ValueError):

@@ -10,7 +10,7 @@
 Observation (a Dict of float32 arrays): `features` (m, l) feature positions, m; `ends_pos` (2, 3) gripper
 positions, m; `ends_quat` (2, 4) gripper orientations, x y z w; `goal` (m, l) desired feature positions, m.
 Action: ṙ (n,) in the task's DoF order (schemas/tasks.py), m/s and rad/s, within the rig's bounds
-(services/rig_limits.py); the twin's safety layer applies it for one 0.1 s control period.
+(services/core/rig_limits.py); the twin's safety layer applies it for one 0.1 s control period.
 Reward: −‖Δx‖ / tolerance (the task error in units of the 5 cm tolerance). An episode terminates when the
 goal is reached and held (the error under the tolerance for 1 s, moving less than 2 mm: `GoalScore`'s
 "settled"), and is truncated at the paper's 30 s budget. Every reset starts from the straight start; the
@@ -28,11 +28,12 @@ import numpy as np
 from gymnasium import spaces
 
 from schemas.tasks import DEFAULT_FEATURES, task_spec
-from services.controller.control_law import axis_limits
+from services.core.bounds import axis_limits
 from services.controller.scoring import GoalScore, task_error_norm
-from services.rig_limits import twin_rig
+from services.core.rig_limits import twin_rig
 from services.robot_io.goals import MOTION_S, SETTLE_S, Goal, GoalsFile, drive_to_goal, load_goals
-from services.robot_io.physics import DEFAULT_PHYSICS, make_twin, twin_class
+from services.core.choices import DEFAULT_PHYSICS
+from services.robot_io.physics import make_twin, twin_class
 from services.robot_io.twin.catalogue import DLOParams, resolve_dlo
 
 MAX_LENGTH_M = next(c.le for c in DLOParams.model_fields["length_m"].metadata if hasattr(c, "le"))

@@ -12,7 +12,8 @@ import click
 import numpy as np
 
 from schemas.tasks import TASKS
-from services.options import bus_options, given_fields, realtime_option
+from services.flags import given_fields
+from services.options import bus_options, realtime_option
 from services.realtime import Realtime
 
 TASK = click.Choice(sorted(TASKS))
@@ -96,6 +97,8 @@ def train(data_path, mcap, task, rig, out, val_data, val_fraction, q, epochs, ba
                       threads=threads, val_fraction=0.0 if val_data else val_fraction)
     samples = _load_data(task, data_path, mcap, rig)
     if val_data:
+        from services.estimator.samples import load_samples
+
         train_set, val_set = samples, load_samples(val_data)
     else:
         train_set, val_set = split(samples, cfg.val_fraction, seed)

@@ -20,7 +20,7 @@ from schemas.keys import DEFAULT_RIG
 from schemas.messages import JacobianRequest
 from schemas.tasks import task_spec
 from services.estimator.samples import Samples
-from services.replay.recording import typed_records
+from services.recorder.typed import typed_records
 
 CONSECUTIVE_TOLERANCE_M = 1e-6
 """previous features + ẋ·dt must give the new features within this, m"""

@@ -16,7 +16,7 @@ from services.controller.mppi import MPPI, MPPIConfig
 from services.controller.step import Sample
 from services.controller.validation import ValidGoal
 from services.envs.shape_control import observation, velocity_bounds
-from services.rig_limits import twin_rig
+from services.core.rig_limits import twin_rig
 
 
 class MPCController:

@@ -12,7 +12,8 @@ import click
 
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
-from services.options import check_twin_cameras, check_twin_physics, given, physics_option, ray_option
+from services.flags import given
+from services.options import check_twin_cameras, check_twin_physics, physics_option, ray_option
 from services.tuned import merged
 
 

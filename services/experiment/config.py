@@ -12,8 +12,8 @@ from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.controller.mppi import MPPIConfig
 from services.estimator.adaptive import OnlineConfig
-from services.robot_io.physics import PhysicsName
-from services.robot_io.pose_servo import PoseServo
+from services.core.choices import PhysicsName
+from services.core.pose_servo import PoseServo
 from services.experiment.realism import Realism
 from services.experiment.vision_loop import VisionLoopConfig
 from services.experiment.wls import WLSConfig

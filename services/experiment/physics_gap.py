@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.tasks import task_spec
-from services.robot_io.kinematics import end_twists, integrate_pose
+from services.core.kinematics import end_twists, integrate_pose
 from services.robot_io.motion import RandomMotion
 from services.robot_io.safety import apply_safety
 from services.robot_io.twin.catalogue import DLOParams

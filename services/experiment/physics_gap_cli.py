@@ -35,7 +35,8 @@ def physics_gap(task, dlo, seconds, seed, model_path, out_dir):
     """
     from services.estimator.model import load_checkpoint, shipped_model_path
     from services.experiment.physics_gap import drive, end_trajectory, gap_report, gap_table, plot_gap
-    from services.robot_io.physics import PHYSICS, make_twin
+    from services.core.choices import PHYSICS
+    from services.robot_io.physics import make_twin
 
     steps = int(round(seconds / 0.1))
     r_dots = end_trajectory(task, dlo, steps, seed)

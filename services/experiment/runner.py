@@ -27,7 +27,7 @@ from services.controller.step import GoalStepper, Sample
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
 from services.experiment.config import END_TO_END, EvalConfig
 from services.experiment.realism import DelayLine, seen_features
-from services.robot_io.pose_servo import pose_velocity
+from services.core.pose_servo import pose_velocity
 from services.experiment.vision_loop import VisionLoop, predicted_motion
 from services.experiment.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals

@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName
-from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
+from services.core.choices import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import HELD_OUT, DLOParams, ood_dlo, random_dlo
 
 ObjectSource = Literal["random", "held-out", "ood"]

@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, Field
 
-from services.vision.frames import decode_frame
+from services.core.frames import decode_frame
 from services.vision.fusion import CameraViews
 from services.vision.pipeline import Result, VisionConfig
-from services.vision.twin_camera import TwinCamera, TwinCameraConfig
+from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 
 
 class VisionLoopConfig(BaseModel):

@@ -48,7 +48,7 @@ def robot_variables(robot: str, task: str, clock: str) -> dict[str, str]:
         raise StackError("--robot ur-sim runs on wall time, as a real arm does: drop --clock sim")
     from schemas.tasks import task_spec
     from services.robot_io.ur5.frames import moving_ends
-    from services.ur_sim.rig import STAND_IN_HOSTS
+    from services.robot_io.ur5.stand_in_rig import STAND_IN_HOSTS
 
     hosts = [os.environ.get(f"DLO_UR_SIM_HOST_{i}") or STAND_IN_HOSTS[i] for i in range(2)]
     arms = len(moving_ends(task_spec(task)))

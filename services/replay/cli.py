@@ -10,7 +10,8 @@ from pathlib import Path
 import click
 
 from schemas.keys import ACTING_KEYS, DEFAULT_RIG, SERVICES
-from services.options import bus_options, given
+from services.flags import given
+from services.options import bus_options
 
 EXIT_SAME, EXIT_DIFFERS, EXIT_NOT_RERUNNABLE = 0, 1, 2
 

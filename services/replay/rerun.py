@@ -36,7 +36,7 @@ from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.pairing import commanded_for
 from services.controller.step import GoalStepper, sample_of
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
-from services.replay.recording import typed_records
+from services.recorder.typed import typed_records
 from services.tuned import controller_settings, merged
 
 CONTROLLER_HEALTH = Key("health/controller", ServiceHealth, "the controller's health")

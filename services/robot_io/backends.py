@@ -6,7 +6,8 @@ from __future__ import annotations
 import importlib
 
 from schemas.tasks import task_spec
-from services.robot_io.physics import DEFAULT_PHYSICS, twin_class
+from services.core.choices import DEFAULT_PHYSICS
+from services.robot_io.physics import twin_class
 from services.robot_io.robot import Robot
 
 BACKENDS: dict[str, str] = {

@@ -18,7 +18,7 @@ from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
 from services.robot_io.dataset import Dataset, save_dataset
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
-from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
+from services.core.choices import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import DLOParams
 
 MAX_REFUSED_IN_A_ROW = 10

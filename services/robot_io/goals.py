@@ -22,7 +22,7 @@ from schemas.messages import GoalShape
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
-from services.robot_io.physics import DEFAULT_PHYSICS, PhysicsName
+from services.core.choices import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import DLOParams
 
 Row = Annotated[list[float], Field(min_length=2, max_length=4)]

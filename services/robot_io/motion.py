@@ -12,7 +12,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import end_twists, integrate_pose, x_axis
+from services.core.kinematics import end_twists, integrate_pose, x_axis
 
 REDRAWS = 30
 

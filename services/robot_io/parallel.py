@@ -5,7 +5,8 @@ from __future__ import annotations
 import multiprocessing as mp
 from typing import Callable, Iterable, Iterator
 
-from services.robot_io.physics import DEFAULT_PHYSICS, make_twin
+from services.core.choices import DEFAULT_PHYSICS
+from services.robot_io.physics import make_twin
 from services.robot_io.twin.catalogue import DLOParams
 
 _TWINS: dict = {}  # per process: the twin of the object it worked on last

@@ -8,11 +8,8 @@ Imports neither engine until a class is asked for.
 from __future__ import annotations
 
 import importlib
-from typing import Literal, get_args
 
-PhysicsName = Literal["pybullet", "mujoco"]
-PHYSICS: tuple[str, ...] = get_args(PhysicsName)
-DEFAULT_PHYSICS: PhysicsName = "pybullet"
+from services.core.choices import DEFAULT_PHYSICS, PHYSICS
 
 _TWINS = {"pybullet": "services.robot_io.twin.robot:TwinRobot",
           "mujoco": "services.robot_io.twin_mujoco.robot:MujocoTwinRobot"}

@@ -16,8 +16,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import ANGULAR_AXES, TaskSpec
-from services.rig_limits import RigLimits, twin_rig
-from services.robot_io.kinematics import end_twists, task_vector
+from services.core.rig_limits import RigLimits, twin_rig
+from services.core.kinematics import end_twists, task_vector
 
 class SafetyLimits(BaseModel):
     """What the safety layer bounds, for one object on one rig (`SafetyLimits.of`)."""

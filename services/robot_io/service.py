@@ -38,7 +38,7 @@ from services.bus.typed import Invalid
 from services.rate_limit import RateLimit
 from services.robot_io.command_gate import CommandGate
 from services.realtime import Realtime, enter_realtime
-from services.robot_io.pose_servo import PoseServo, end_poses_reached, pose_velocity
+from services.core.pose_servo import PoseServo, end_poses_reached, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 
 log = logging.getLogger("dlo.robot_io")
@@ -66,7 +66,7 @@ class ServiceConfig(BaseModel):
                            description="the service whose liveliness token vanishing stops the robot at the next step")
     idle_republish_s: float = Field(0.5, gt=0, le=10.0, description="sim clock: republish the state when idle this long, s")
     camera: bool = Field(False, description="twin: also publish camera frames of each state on CAMERA_FRAME "
-                                            "(services/vision/publisher.py)")
+                                            "(services/robot_io/twin/camera_publisher.py)")
     camera_hz: float = Field(10.0, gt=0, le=60.0, description="camera frame rate in simulated time, Hz")
     cameras: int = Field(1, ge=1, le=2, description="twin, 3d: 2 also renders the side view of each state "
                                                     "(CameraSetup.side_for_task), for `dlo vision --cameras 2`")
@@ -126,7 +126,7 @@ class RobotIO:
             if robot.name != "twin" or getattr(robot, "physics_name", "") != "pybullet":
                 raise ValueError(f"--camera renders the PyBullet twin; backend {robot.name} "
                                  f"({getattr(robot, 'physics_name', 'a real robot')}) has no scene it draws")
-            from services.vision.publisher import CameraPublisher
+            from services.robot_io.twin.camera_publisher import CameraPublisher
 
             self.camera = CameraPublisher(robot, self.bus, cfg.camera_hz, cameras=cfg.cameras)
 

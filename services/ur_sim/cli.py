@@ -28,7 +28,7 @@ FAULT_HELP = "\n".join(f"  {name:<24}{what}" for name, what in FAULTS.items())
               help="start with the TCP here (base frame, m and rotation vector; solved for the joints)")
 @click.option("--cb3", is_flag=True, help="a CB3 controller (3.15, RTDE at 125 Hz) instead of an e-Series (500 Hz)")
 @click.option("--task", type=click.Choice(list(TASKS)), default=None,
-              help="stand in for an arm of the stand-in rig of this task (services/ur_sim/rig.py): its base on the "
+              help="stand in for an arm of the stand-in rig of this task (services/robot_io/ur5/stand_in_rig.py): its base on the "
                    "twin's table, its TCP holding an end of the twin's object at the start, the table a safety plane")
 @click.option("--arm", type=click.IntRange(0, 1), default=0, show_default=True,
               help="with --task: which arm (in the order of the ends it holds)")
@@ -74,7 +74,8 @@ def ur_sim(ctx, host: str, config_file: Path | None, tcp_pose, cb3: bool, task: 
         raise click.UsageError("--task places the arm on the stand-in rig: drop --config and --tcp-pose")
     try:
         if task is not None:
-            from services.ur_sim.rig import stand_in, twin_config
+            from services.robot_io.ur5.stand_in_rig import twin_config
+            from services.ur_sim.rig import stand_in
 
             config, tcp_pose = stand_in(task, arm, twin_config(task, dlo))
             if cb3:

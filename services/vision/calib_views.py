@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pybullet as pb
 
-from services.vision.camera import CameraModel
-from services.vision.render import Backdrop, CameraSetup, Renderer, add_chessboard, place_bodies, table_plane
+from services.core.camera import CameraModel
+from services.robot_io.twin.render import Backdrop, CameraSetup, Renderer, add_chessboard, place_bodies, table_plane
 
 BOARD = (9, 6)
 SQUARE_M = 0.04

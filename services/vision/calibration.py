@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, Field
 
-from services.vision.camera import CameraModel
+from services.core.camera import CameraModel
 
 Matrix = list[list[float]]
 

@@ -16,10 +16,10 @@ from collections import Counter
 import numpy as np
 from tqdm import tqdm
 
-from services.vision.frames import decode_frame
+from services.core.frames import decode_frame
 from services.vision.fusion import CameraViews
 from services.vision.pipeline import VisionConfig
-from services.vision.twin_camera import TwinCamera, TwinCameraConfig
+from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 
 
 def _kind(reason: str) -> str:

@@ -10,7 +10,8 @@ import click
 import numpy as np
 
 from schemas.tasks import DEFAULT_FEATURES, TASKS
-from services.options import bus_options, check_twin_cameras, given_fields
+from services.flags import given_fields
+from services.options import bus_options, check_twin_cameras
 
 
 def _vector(text: str, n: int, what: str) -> np.ndarray:
@@ -201,7 +202,7 @@ def calibrate(images, board, square_mm, pose_image, pose_square_mm, board_origin
         from services.vision.calib_views import (TABLE_BOARD_ORIGIN_3D_M, TABLE_BOARD_ORIGIN_M,
                                                  render_calibration_views, write_views)
 
-        from services.vision.render import CameraSetup
+        from services.robot_io.twin.render import CameraSetup
 
         setup = {"top": lambda: CameraSetup.for_task("2d", noise_std=1.0),
                  "front": lambda: CameraSetup.for_task("3d", noise_std=1.0, depth=False),

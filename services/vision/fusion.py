@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.vision.frames import Frame
+from services.core.frames import Frame
 from services.vision.pipeline import Result, VisionConfig, VisionPipeline
 
 

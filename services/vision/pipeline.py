@@ -11,9 +11,9 @@ from pydantic import BaseModel, Field
 
 from schemas.messages import FeaturePositions
 from schemas.tasks import DEFAULT_FEATURES, task_spec
-from services.vision.camera import CameraModel, backproject_to_plane, backproject_with_depth, depth_along_axis, pixel_rays
+from services.core.camera import CameraModel, backproject_to_plane, backproject_with_depth, depth_along_axis, pixel_rays
 from services.vision.detect import Blobs, DetectorConfig, Judgement, detect_blobs, judge_blobs, merged_count
-from services.vision.frames import Frame
+from services.core.frames import Frame
 from services.vision.occlusion import MERGED, PARTIAL, WHOLE, Observations
 from services.vision.track import FeatureTracker, TrackerConfig
 

@@ -22,7 +22,7 @@ from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
 from services.vision.calibration import Calibration, CameraSet
 from services.vision.frame_sets import FrameSets
-from services.vision.frames import Frame, decode_frame
+from services.core.frames import Frame, decode_frame
 from services.vision.fusion import CameraViews, Unusable
 from services.vision.pipeline import VisionConfig
 from services.vision.sources import SourceSpec, local_frames

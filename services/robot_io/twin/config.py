@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, Field, model_validator
 
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
-from services.rig_limits import RigLimits, twin_rig
+from services.core.rig_limits import RigLimits, twin_rig
 from services.robot_io.safety import SafetyLimits
 from services.robot_io.twin.catalogue import DLOParams, resolve_one
 
@@ -69,7 +69,7 @@ class TwinConfig(BaseModel):
     features: int = Field(DEFAULT_FEATURES, ge=1, le=64, description="m: features spread evenly, ends excluded")
     physics: PhysicsConfig = Field(default_factory=PhysicsConfig)
     limits: RigLimits | None = Field(None, description="the rig's limits (None: the task's twin rig, "
-                                                        "services/rig_limits.py)")
+                                                        "services/core/rig_limits.py)")
     health: HealthLimits = Field(default_factory=HealthLimits)
     placement: Placement = Field(default_factory=Placement)
     render_table: bool = Field(True, description="2D: draw a table plane under the object (for cameras)")

@@ -21,7 +21,7 @@ import numpy as np
 import pybullet as pb
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import end_twists, integrate_pose, quat_from_rotvec, quat_multiply
+from services.core.kinematics import end_twists, integrate_pose, quat_from_rotvec, quat_multiply
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 from services.robot_io.safety import apply_safety
 from services.robot_io.twin.chain import Chain, add_table

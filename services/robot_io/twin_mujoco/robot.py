@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import integrate_pose, quat_from_rotvec, quat_multiply
+from services.core.kinematics import integrate_pose, quat_from_rotvec, quat_multiply
 from services.robot_io.robot import AppliedAction
 from services.robot_io.twin.robot import Observation, TwinRobot
 from services.robot_io.twin_mujoco.config import MujocoTwinConfig

@@ -25,8 +25,8 @@ from typing import Any, Callable
 import numpy as np
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import end_twists, task_vector
-from services.robot_io.pose_servo import PoseServo, pose_velocity
+from services.core.kinematics import end_twists, task_vector
+from services.core.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 from services.robot_io.safety import SafetyLimits, apply_safety, check_command, restore_separation, translating_ends
 from services.robot_io.ur5.config import UR5Config

@@ -25,7 +25,7 @@ def ur5_robot(task: str, hosts: tuple[str, ...], table_frame: Path | None, dry_r
     """The UR5Robot `dlo robot-io --backend ur5` drives, from its options; a click error says what is missing.
 
     `ur_sim`: comma-separated addresses of `dlo ur-sim` stand-ins; the first one per driven end is used, on the
-    stand-in rig's table frame, with the twin playing the object (services/ur_sim/rig.py)."""
+    stand-in rig's table frame, with the twin playing the object (services/robot_io/ur5/stand_in_rig.py)."""
     from pydantic import ValidationError
 
     from services.robot_io.backends import make_robot
@@ -48,7 +48,7 @@ def ur5_robot(task: str, hosts: tuple[str, ...], table_frame: Path | None, dry_r
         if ur_sim:
             from schemas.tasks import task_spec
             from services.robot_io.ur5.frames import moving_ends
-            from services.ur_sim.rig import backend_fields
+            from services.robot_io.ur5.stand_in_rig import backend_fields
 
             stand_ins = [h.strip() for h in ur_sim.split(",") if h.strip()]
             needed = len(moving_ends(task_spec(task)))

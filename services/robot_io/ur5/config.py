@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.base import Finite, Quat, Vec3
 from schemas.tasks import TaskName
-from services.rig_limits import RigLimits, real_rig
+from services.core.rig_limits import RigLimits, real_rig
 from services.robot_io.twin.config import TwinConfig
 
 Pose = Annotated[list[Finite], Field(min_length=6, max_length=6,
@@ -74,7 +74,7 @@ def now_iso() -> str:
 class UR5Config(BaseModel):
     """One UR arm per driven end, reached over RTDE (ur-rtde), with the limits a real arm needs.
 
-    `limits` are the rig's (services/rig_limits.py: per-axis speeds and accelerations, the workspace box in
+    `limits` are the rig's (services/core/rig_limits.py: per-axis speeds and accelerations, the workspace box in
     the table frame, the separation range as a share of `object_length_m`); the numbers after them are what
     only a real arm needs on top.
     """

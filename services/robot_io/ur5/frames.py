@@ -6,10 +6,10 @@ Conventions
   rad/s): the linear velocity of the TCP point and the angular velocity about it.
 - The table frame is the world frame of the task (schemas.tasks): x, y in the table plane, z up.
   `base_from_table` is the table frame's pose in the base frame, T_base_table.
-- A grasped end's frame (services/robot_io/kinematics.py: x along the object's tangent) is the TCP's,
+- A grasped end's frame (services/core/kinematics.py: x along the object's tangent) is the TCP's,
   turned by `tcp_from_end` (R_tcp_end): with the default (π about x) a TCP pointing straight down onto
   the table, tool x along the object, gives an end frame with x along the object and z up.
-- Quaternions are x, y, z, w. ṙ ↔ per-end twists: services/robot_io/kinematics.py (end_twists, task_vector).
+- Quaternions are x, y, z, w. ṙ ↔ per-end twists: services/core/kinematics.py (end_twists, task_vector).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from schemas.tasks import TaskSpec
-from services.robot_io.kinematics import integrate_pose, quat_from_rotvec, rotvec_from_quat
+from services.core.kinematics import integrate_pose, quat_from_rotvec, rotvec_from_quat
 
 _SMALL_ANGLE_RAD = 1e-9
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from schemas.messages import CameraFrame
-from services.vision.camera import CameraModel
+from services.core.camera import CameraModel
 
 DEPTH_SCALE_M = 0.0001
 """Depth unit of the frames we publish: 0.1 mm, so uint16 reaches 6.5 m."""

@@ -3,7 +3,7 @@ the things a real scene has (a textured table, coloured spherical markers at the
 
 Everything added here is visual only (no collision shape, no mass), so it never changes the physics of
 the client it is added to. Large background planes (table, wall) are not PyBullet bodies but a Backdrop
-ray-cast once and z-composited, which keeps a 640×480 frame to about 15 ms instead of about 100 ms. `TwinCamera` (services/vision/twin_camera.py) dresses a TwinRobot's client.
+ray-cast once and z-composited, which keeps a 640×480 frame to about 15 ms instead of about 100 ms. `TwinCamera` (services/robot_io/twin/camera.py) dresses a TwinRobot's client.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 import pybullet as pb
 from pydantic import BaseModel, Field
 
-from services.vision.camera import CameraModel, intrinsics_from_fov, look_at, pixel_rays
+from services.core.camera import CameraModel, intrinsics_from_fov, look_at, pixel_rays
 
 MARKER_RGBA = (0.92, 0.08, 0.06, 1.0)
 CABLE_RGBA = (0.12, 0.14, 0.18, 1.0)

@@ -9,7 +9,7 @@ import logging
 
 from schemas.keys import CAMERA_FRAME
 from schemas.messages import CameraFrame
-from services.vision.twin_camera import TwinCamera, TwinCameraConfig
+from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 
 log = logging.getLogger("dlo.vision.camera")
 

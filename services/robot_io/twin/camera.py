@@ -1,7 +1,7 @@
 """The twin's camera: dresses a TwinRobot's PyBullet world like the paper's rig and renders its frames.
 
     camera = TwinCamera(robot)                 # robot: a connected TwinRobot
-    frame = camera.render()                    # services.vision.frames.Frame (BGR, depth in 3D, camera)
+    frame = camera.render()                    # services.core.frames.Frame (BGR, depth in 3D, camera)
     msg = camera.frame_message(seq=0, step=3)  # a CameraFrame for the bus
     msgs = camera.frame_messages(seq=0, step=3)  # one of each camera (extra_cameras), of the same instant
 
@@ -22,8 +22,8 @@ import pybullet as pb
 from pydantic import BaseModel, Field
 
 from schemas.messages import CameraFrame
-from services.vision.frames import Frame, encode_frame
-from services.vision.render import CABLE_RGBA, Backdrop, CameraSetup, Grippers, Markers, Renderer, table_plane, wall_plane
+from services.core.frames import Frame, encode_frame
+from services.robot_io.twin.render import CABLE_RGBA, Backdrop, CameraSetup, Grippers, Markers, Renderer, table_plane, wall_plane
 
 
 class TwinCameraConfig(BaseModel):

@@ -15,8 +15,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.controller.control_law import axis_limits, bound_velocity
-from services.robot_io.kinematics import (quat_conjugate, quat_from_rotvec, quat_multiply, rotvec_from_quat,
+from services.core.bounds import axis_limits, bound_velocity
+from services.core.kinematics import (quat_conjugate, quat_from_rotvec, quat_multiply, rotvec_from_quat,
                                           task_vector, x_axis)
 
 

@@ -1,0 +1,10 @@
+"""The names a choice may take, each defined once (the CLI's choices and the configs' Literals come from here)."""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+PhysicsName = Literal["pybullet", "mujoco"]
+"""Which engine simulates the twin's object (`--physics`)."""
+PHYSICS: tuple[str, ...] = get_args(PhysicsName)
+DEFAULT_PHYSICS: PhysicsName = "pybullet"
