@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.base import MAX_DOF, MAX_FEATURES, MAX_INT64, Finite, Message, Point, Quat, Vec3, same_shape
 from schemas.tasks import TaskName, task_spec
+from schemas.timing import CONTROL_PERIOD_S
 
 Positions = Annotated[list[Point], Field(max_length=MAX_FEATURES, description="rows of x, y[, z] in m, world frame")]
 DofVector = Annotated[list[Finite], Field(max_length=MAX_DOF)]
@@ -83,7 +84,7 @@ class VelocityCommand(Message):
     seq: int = Field(ge=0, le=MAX_INT64)
     goal_id: str = Field("", max_length=100)
     r_dot: DofVector = Field(description="m/s for linear axes, rad/s for angular axes")
-    duration_s: Annotated[float, Field(gt=0, le=1.0)] = Field(0.1, description="how long to apply it, s")
+    duration_s: Annotated[float, Field(gt=0, le=1.0)] = Field(CONTROL_PERIOD_S, description="how long to apply it, s")
     computed_ns: int | None = Field(None, ge=0, le=MAX_INT64,
                                     description="when the controller computed it, ns since the Unix epoch")
     state_seq: int | None = Field(None, ge=0, description="seq of the EndEffectorState it was computed from (None: "
@@ -162,7 +163,7 @@ class Transition(Message):
     kind: Literal["dlo.Transition/v1"] = "dlo.Transition/v1"
     x_dot: Positions = Field(description="measured feature velocities, m/s, all m features")
     r_dot: DofVector = Field(description="applied end velocity, m/s and rad/s")
-    dt_s: Annotated[float, Field(gt=0, le=10)] = Field(0.1, description="duration of the step, s")
+    dt_s: Annotated[float, Field(gt=0, le=10)] = Field(CONTROL_PERIOD_S, description="duration of the step, s")
 
     @model_validator(mode="after")
     def _shapes(self):

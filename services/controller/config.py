@@ -8,6 +8,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName, TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 from services.controller.control_law import control_velocity
 from services.core.bounds import axis_limits
 from services.controller.approach import Approach
@@ -52,7 +53,7 @@ class ControllerConfig(BaseModel):
     task: TaskName = "2d"
     clock: Literal["wall", "sim"] = Field(
         "wall", description="wall: real time, 10 Hz; sim: lockstep with the twin, one 0.1 s step per command")
-    period_s: float = Field(0.1, gt=0, description="control period, s (the paper: 10 Hz)")
+    period_s: float = Field(CONTROL_PERIOD_S, gt=0, description="control period, s (the paper: 10 Hz)")
     law: ControlLaw = Field(default_factory=ControlLaw)
     features_source: Literal["twin", "vision"] = Field("twin", description="which feature key to follow")
     online: bool = Field(True, description="ask the estimator to apply the online update (eq. 14) each tick")

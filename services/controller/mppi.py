@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import AXIS_INDEX, integrate_pose
 
 Predict = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -32,7 +33,7 @@ Predict = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 class MPPIConfig(BaseModel):
     samples: int = Field(48, ge=2, le=4096, description="K: sampled velocity sequences per tick")
     horizon_steps: int = Field(4, ge=1, le=50, description="H: steps of the plan, each one control period")
-    period_s: float = Field(0.1, gt=0, description="Δt of one step of the plan (the control period), s")
+    period_s: float = Field(CONTROL_PERIOD_S, gt=0, description="Δt of one step of the plan (the control period), s")
     noise_share: float = Field(0.4, gt=0, description="σ of the perturbation of each DoF, × its velocity bound")
     temperature: float = Field(0.2, gt=0, description="λ as a share of the spread of the costs (mean − min)")
     control_cost: float = Field(0.05, ge=0, description="weight of Σ‖u / bounds‖² × tolerance² in the cost")

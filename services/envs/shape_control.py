@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium import spaces
 
 from schemas.tasks import DEFAULT_FEATURES, task_spec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.bounds import axis_limits
 from services.controller.scoring import GoalScore, task_error_norm
 from services.core.rig_limits import twin_rig
@@ -69,7 +70,8 @@ class ShapeControlEnv(gym.Env):
 
     def __init__(self, task: str = "2d", dlo: str = "train", goals: str | Path | None = None,
                  m: int = DEFAULT_FEATURES, tolerance_m: float = 0.05, time_budget_s: float = 30.0,
-                 period_s: float = 0.1, goal_motion_s: tuple[float, float] = MOTION_S, physics: str | None = None):
+                 period_s: float = CONTROL_PERIOD_S, goal_motion_s: tuple[float, float] = MOTION_S,
+                 physics: str | None = None):
         """dlo: the objects (a `--dlo` name: train, test, train-3, …), one drawn per reset; goals: a goals
         file (`dlo goals make`) whose object and goals are used instead; goal_motion_s: the range of the
         random motion that makes a random goal, s (shorter: goals nearer the straight start); physics: the twin's

@@ -18,6 +18,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.tasks import task_spec
+from schemas.timing import CONTROL_PERIOD_S
 from services.estimator import core
 from services.estimator.model import RBFNModel, load_checkpoint, shipped_model_path
 
@@ -171,7 +172,8 @@ class AdaptiveJacobian:
         self._at(positions, ends_pos, ends_quat)
         return core.target_jacobian(core.unvec_jacobians(self._vec, self._m, self._l), targets) * self._scales
 
-    def update(self, positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error, dt_s: float = 0.1) -> bool:
+    def update(self, positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error,
+               dt_s: float = CONTROL_PERIOD_S) -> bool:
         """Apply eq. 14 for one transition; True when the weights changed (else `last_skip_reason` says why).
 
         positions/ends: the state the transition belongs to (the current one is a fine stand-in: φ moves

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.timing import CONTROL_PERIOD_S
+
 
 @dataclass
 class Samples:
@@ -22,7 +24,7 @@ class Samples:
     dlo_id: np.ndarray       # (N,) int
     episode: np.ndarray | None = None   # (N,) run index; with `step`, says which samples chain in time
     step: np.ndarray | None = None      # (N,) control step within the run
-    dt_s: float = 0.1
+    dt_s: float = CONTROL_PERIOD_S
     source: dict = field(default_factory=dict)   # where the data came from: file name, sha256, meta
 
     def __len__(self) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.tasks import task_spec
+from schemas.timing import CONTROL_PERIOD_S
 from services.estimator import core
 from services.estimator.samples import Samples
 
@@ -96,7 +97,7 @@ def synthetic_trajectory(task: str, steps: int, field: JacobianField, seed: int 
     consecutive samples chain exactly: x[t+1] = x[t] + dt ẋ[t]. ṙ is piecewise constant (10 steps)."""
     rng = np.random.default_rng(seed)
     spec = task_spec(task)
-    l, dt = spec.l, 0.1
+    l, dt = spec.l, CONTROL_PERIOD_S
     scale = np.where(spec.angular_mask, 0.5, 0.05) * speed_scale
     out = {k: [] for k in ("x", "x_dot", "r_dot", "ends_pos", "ends_quat", "episode", "step")}
     for ep in range(episodes):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.tasks import task_spec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, integrate_pose
 from services.robot_io.motion import RandomMotion
 from services.robot_io.safety import apply_safety
@@ -27,7 +28,7 @@ MIN_SPEED_M_S = 0.002
 there ẋ is mostly settling and the ratio means little."""
 
 
-def end_trajectory(task: str, dlo: DLOParams, steps: int, seed: int, dt_s: float = 0.1) -> np.ndarray:
+def end_trajectory(task: str, dlo: DLOParams, steps: int, seed: int, dt_s: float = CONTROL_PERIOD_S) -> np.ndarray:
     """(steps, n) ṙ of the random motion from the straight start, after the twin's safety layer."""
     from services.robot_io.twin.config import TwinConfig
     from services.robot_io.twin.robot import TwinRobot
@@ -43,7 +44,7 @@ def end_trajectory(task: str, dlo: DLOParams, steps: int, seed: int, dt_s: float
     return out
 
 
-def drive(robot, r_dots: np.ndarray, dt_s: float = 0.1) -> dict[str, np.ndarray]:
+def drive(robot, r_dots: np.ndarray, dt_s: float = CONTROL_PERIOD_S) -> dict[str, np.ndarray]:
     """Connect `robot`, apply each ṙ for dt_s; features (steps+1, m, l), end poses, undone steps, wall s per step."""
     import time
 
@@ -86,7 +87,7 @@ def _stats(values: np.ndarray) -> dict:
             "p90": round(float(np.percentile(values, 90)), 4), "steps": int(values.size)}
 
 
-def gap_report(runs: dict[str, dict], r_dots: np.ndarray, dt_s: float = 0.1, model=None) -> dict:
+def gap_report(runs: dict[str, dict], r_dots: np.ndarray, dt_s: float = CONTROL_PERIOD_S, model=None) -> dict:
     """The gap between runs["pybullet"] and runs["mujoco"] (the same ṙ): time series and their summaries."""
     a, b = runs["pybullet"], runs["mujoco"]
     dist = feature_distances(a["x"], b["x"])

@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from schemas.tasks import TASKS
+from schemas.timing import CONTROL_PERIOD_S
 from services.robot_io.options import dlo_options
 
 
@@ -38,7 +39,7 @@ def physics_gap(task, dlo, seconds, seed, model_path, out_dir):
     from services.core.choices import PHYSICS
     from services.robot_io.physics import make_twin
 
-    steps = int(round(seconds / 0.1))
+    steps = int(round(seconds / CONTROL_PERIOD_S))
     r_dots = end_trajectory(task, dlo, steps, seed)
     runs = {p: drive(make_twin(p, task, dlo=dlo, render_table=False), r_dots) for p in PHYSICS}
     model = load_checkpoint(model_path or shipped_model_path(task))

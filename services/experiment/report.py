@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.timing import CONTROL_PERIOD_S
 from services.experiment.config import METHOD_LABELS, METHODS
 from services.provenance import made_with
 
@@ -127,12 +128,13 @@ def plot_errors(cases: list[dict], path: Path, title: str, tolerance_m: float = 
     for c in cases:
         if c.get("errors_m"):
             e = np.asarray(c["errors_m"]) * 100
-            ax.plot(np.arange(len(e)) * c.get("period_s", 0.1), e, lw=0.6, alpha=0.35,
+            ax.plot(np.arange(len(e)) * c.get("period_s", CONTROL_PERIOD_S), e, lw=0.6, alpha=0.35,
                     color="tab:blue" if c["success"] else "tab:red")
     if curves:
         n = max(len(e) for e in curves)
         padded = np.array([np.pad(e, (0, n - len(e)), mode="edge") for e in curves])
-        ax.plot(np.arange(n) * cases[0].get("period_s", 0.1), np.median(padded, axis=0), lw=2.2, color="black",
+        period_s = cases[0].get("period_s", CONTROL_PERIOD_S)
+        ax.plot(np.arange(n) * period_s, np.median(padded, axis=0), lw=2.2, color="black",
                 label="median")
     ax.axhline(tolerance_m * 100, ls="--", color="gray", lw=1, label=f"tolerance {tolerance_m * 100:g} cm")
     ax.set_yscale("log")

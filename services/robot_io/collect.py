@@ -15,6 +15,7 @@ from pydantic import BaseModel, Field
 from tqdm import tqdm
 
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
+from schemas.timing import CONTROL_PERIOD_S
 from services.robot_io.dataset import Dataset, save_dataset
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
@@ -32,7 +33,7 @@ class CollectConfig(BaseModel):
     seed: int = Field(0, ge=0)
     workers: int = Field(2, ge=1, le=64)
     episode_steps: int = Field(300, ge=1, description="control steps from each straight start (30 s)")
-    dt_s: float = Field(0.1, gt=0, le=1.0, description="control step, s")
+    dt_s: float = Field(CONTROL_PERIOD_S, gt=0, le=1.0, description="control step, s")
     features: int = Field(DEFAULT_FEATURES, ge=1, le=64)
     physics: PhysicsName = Field(DEFAULT_PHYSICS, description="the twin's engine (services/robot_io/physics.py)")
     motion: MotionConfig = Field(default_factory=MotionConfig)

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.timing import CONTROL_PERIOD_S
+
 ARRAYS = ("x", "x_dot", "r_dot", "ends_pos", "ends_quat", "dlo_id", "episode", "step", "grip_error_m", "max_bend_rad")
 
 
@@ -35,7 +37,7 @@ class Dataset:
     step: np.ndarray  # (N,)
     grip_error_m: np.ndarray  # (N, 2)
     max_bend_rad: np.ndarray  # (N,)
-    dt_s: float = 0.1
+    dt_s: float = CONTROL_PERIOD_S
     meta: dict = field(default_factory=dict)
 
     def __len__(self) -> int:

@@ -20,6 +20,7 @@ from pydantic import BaseModel, Field
 
 from schemas.messages import GoalShape
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
+from schemas.timing import CONTROL_PERIOD_S
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
 from services.core.choices import DEFAULT_PHYSICS, PhysicsName
@@ -81,14 +82,14 @@ def load_goals(path: str | Path) -> GoalsFile:
 
 
 def run_goal(task: str, dlo: DLOParams, m: int, seed: int, index: int, motion_s: tuple[float, float],
-             settle_s: float, dt_s: float = 0.1, motion: MotionConfig | None = None,
+             settle_s: float, dt_s: float = CONTROL_PERIOD_S, motion: MotionConfig | None = None,
              physics: str = DEFAULT_PHYSICS) -> Goal:
     """Goal `index`: reset, random motion for a drawn duration, settle, read the shape (deterministic)."""
     return drive_to_goal(cached_twin(task, dlo, m, physics), task, dlo, seed, index, motion_s, settle_s, dt_s, motion)
 
 
 def drive_to_goal(robot, task: str, dlo: DLOParams, seed: int, index: int, motion_s: tuple[float, float],
-                  settle_s: float, dt_s: float = 0.1, motion: MotionConfig | None = None) -> Goal:
+                  settle_s: float, dt_s: float = CONTROL_PERIOD_S, motion: MotionConfig | None = None) -> Goal:
     """`run_goal` on a given twin of `dlo` (it is reset first and left in the goal's shape)."""
     robot.reset()
     rng = np.random.default_rng([seed, index, 0x60A1])

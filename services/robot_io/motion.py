@@ -12,6 +12,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, integrate_pose, x_axis
 
 REDRAWS = 30
@@ -73,7 +74,7 @@ class RandomMotion:
     def _draw(self) -> np.ndarray:
         return self.rng.uniform(-1.0, 1.0, self.task.n) * self.scale
 
-    def next(self, ends_pos: np.ndarray, ends_quat: np.ndarray, dt_s: float = 0.1) -> np.ndarray:
+    def next(self, ends_pos: np.ndarray, ends_quat: np.ndarray, dt_s: float = CONTROL_PERIOD_S) -> np.ndarray:
         ok = lambda v: acceptable(self.task, ends_pos, ends_quat, v, dt_s, self.length_m, self.cfg)  # noqa: E731
         if self.left <= 0 or not ok(self.r_dot):
             for _ in range(REDRAWS):

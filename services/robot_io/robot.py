@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from schemas.tasks import TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 
 
 @dataclass
@@ -67,7 +68,7 @@ class Robot(abc.ABC):
         that never faults, like the twin, never calls it)."""
 
     @abc.abstractmethod
-    def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:
+    def send_action(self, r_dot: np.ndarray, duration_s: float = CONTROL_PERIOD_S) -> AppliedAction:
         """Apply ṙ for `duration_s` (the twin steps its physics by that much; a UR streams it as speedL)."""
 
     @abc.abstractmethod

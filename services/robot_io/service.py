@@ -32,6 +32,7 @@ from pydantic import BaseModel, Field
 
 from schemas.keys import FEATURES_TWIN, ROBOT_COMMAND, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE, ROBOT_STATE
 from schemas.messages import EndEffectorState, FeaturePositions, RobotRequest, RobotResponse, VelocityCommand
+from schemas.timing import CONTROL_PERIOD_S
 from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid
@@ -47,7 +48,7 @@ log = logging.getLogger("dlo.robot_io")
 class ServiceConfig(BaseModel):
     name: str = Field("robot_io", pattern=r"^[A-Za-z0-9_\-]+$")
     clock: Literal["wall", "sim"] = "wall"
-    period_s: float = Field(0.1, gt=0, le=1.0, description="wall clock: loop period, s")
+    period_s: float = Field(CONTROL_PERIOD_S, gt=0, le=1.0, description="wall clock: loop period, s")
     deadman_s: float = Field(0.25, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
     sim_max_age_s: float = Field(5.0, gt=0, le=60.0,
                                  description="sim clock: a command stamped further than this from now is ignored, s "

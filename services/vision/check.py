@@ -16,10 +16,11 @@ from collections import Counter
 import numpy as np
 from tqdm import tqdm
 
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.frames import decode_frame
+from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 from services.vision.fusion import CameraViews
 from services.vision.pipeline import VisionConfig
-from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 
 
 def _kind(reason: str) -> str:
@@ -45,7 +46,7 @@ def run_check(task: str = "2d", dlo: str = "test", dlo_seed: int | None = None, 
         render_ms, codec_ms, core_ms = [], [], []
         for k in tqdm(range(frames), desc=f"vision check {task}", disable=not progress, unit="frame"):
             before = robot.get_state()
-            if robot.send_action(motion.next(before.ends_pos, before.ends_quat), 0.1).clipped:
+            if robot.send_action(motion.next(before.ends_pos, before.ends_quat), CONTROL_PERIOD_S).clipped:
                 motion.reject()
             t0 = time.perf_counter()
             rendered = cam.render_views(cameras)

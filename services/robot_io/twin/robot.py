@@ -21,6 +21,7 @@ import numpy as np
 import pybullet as pb
 
 from schemas.tasks import TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, integrate_pose, quat_from_rotvec, quat_multiply
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 from services.robot_io.safety import apply_safety
@@ -145,7 +146,7 @@ class TwinRobot(Robot):
         return ""
 
     # ---- motion -----------------------------------------------------------------------------------------
-    def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:
+    def send_action(self, r_dot: np.ndarray, duration_s: float = CONTROL_PERIOD_S) -> AppliedAction:
         """Apply ṙ (task DoF order) for `duration_s` after the safety layer; ValueError for NaN or wrong length."""
         self._require()
         if not 0 < duration_s <= 1.0:

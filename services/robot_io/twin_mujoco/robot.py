@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from schemas.tasks import TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import integrate_pose, quat_from_rotvec, quat_multiply
 from services.robot_io.robot import AppliedAction
 from services.robot_io.twin.robot import Observation, TwinRobot
@@ -155,7 +156,7 @@ class MujocoTwinRobot(TwinRobot):
         return super().health_problem(obs)
 
     # ---- motion -----------------------------------------------------------------------------------------
-    def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:
+    def send_action(self, r_dot: np.ndarray, duration_s: float = CONTROL_PERIOD_S) -> AppliedAction:
         """As the PyBullet twin's; a step during which the simulation diverges is undone and latches a fault,
         and while a fault is latched nothing moves."""
         self._require()

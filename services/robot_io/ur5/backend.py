@@ -25,6 +25,7 @@ from typing import Any, Callable
 import numpy as np
 
 from schemas.tasks import TaskSpec
+from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, task_vector
 from services.core.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
@@ -213,7 +214,7 @@ class UR5Robot(Robot):
 
     # ---- the control cycle -----------------------------------------------------------------------
 
-    def send_action(self, r_dot: np.ndarray, duration_s: float = 0.1) -> AppliedAction:
+    def send_action(self, r_dot: np.ndarray, duration_s: float = CONTROL_PERIOD_S) -> AppliedAction:
         with self._lock:
             self._last_cycle_mono_s = time.monotonic()
             applied, reasons = self._cycle(r_dot, duration_s)
