@@ -7,8 +7,8 @@ from typing import Annotated, Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.base import MAX_DOF, MAX_FEATURES, MAX_INT64, Finite, Message, Point, Quat, Vec3, same_shape
+from schemas.paper import CONTROL_PERIOD_S, TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import TaskName, task_spec
-from schemas.timing import CONTROL_PERIOD_S
 
 Positions = Annotated[list[Point], Field(max_length=MAX_FEATURES, description="rows of x, y[, z] in m, world frame")]
 DofVector = Annotated[list[Finite], Field(max_length=MAX_DOF)]
@@ -107,8 +107,8 @@ class GoalShape(Message):
     targets: list[Annotated[int, Field(ge=0, lt=MAX_FEATURES)]] | None = Field(
         None, max_length=MAX_FEATURES, description="indices of the target features; default: all features in order")
     positions: Positions
-    tolerance_m: Annotated[float, Field(gt=0, le=1.0)] = Field(0.05, description="success when the task error is below this, m")
-    time_budget_s: Annotated[float, Field(gt=0, le=3600)] = Field(30.0, description="give up after this long, s")
+    tolerance_m: Annotated[float, Field(gt=0, le=1.0)] = Field(TOLERANCE_M, description="success when the task error is below this, m")
+    time_budget_s: Annotated[float, Field(gt=0, le=3600)] = Field(TIME_BUDGET_S, description="give up after this long, s")
     ends_pos: Ends | None = Field(None, description="end positions that produced this shape, if known (m)")
     ends_quat: EndQuats | None = None
 

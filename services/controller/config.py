@@ -7,8 +7,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, Field
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskName, TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 from services.controller.control_law import control_velocity
 from services.core.bounds import axis_limits
 from services.controller.approach import Approach

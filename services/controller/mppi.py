@@ -23,8 +23,8 @@ from typing import Callable
 import numpy as np
 from pydantic import BaseModel, Field
 
+from schemas.paper import CONTROL_PERIOD_S, TOLERANCE_M
 from schemas.tasks import TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import AXIS_INDEX, integrate_pose
 
 Predict = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -37,7 +37,7 @@ class MPPIConfig(BaseModel):
     noise_share: float = Field(0.4, gt=0, description="σ of the perturbation of each DoF, × its velocity bound")
     temperature: float = Field(0.2, gt=0, description="λ as a share of the spread of the costs (mean − min)")
     control_cost: float = Field(0.05, ge=0, description="weight of Σ‖u / bounds‖² × tolerance² in the cost")
-    tolerance_m: float = Field(0.05, gt=0, description="scale of the control cost: the success tolerance, m")
+    tolerance_m: float = Field(TOLERANCE_M, gt=0, description="scale of the control cost: the success tolerance, m")
     separation_penalty_m2: float = Field(1.0, ge=0, description="cost of a step with the ends outside the "
                                                                "allowed separation range, m²")
     seed: int = Field(0, description="seed of the perturbations (the eval harness seeds each case with (seed, case))")

@@ -14,6 +14,8 @@ from typing import Literal
 
 import numpy as np
 
+from schemas.paper import TIME_BUDGET_S, TOLERANCE_M
+
 
 def target_error(positions: np.ndarray, desired: np.ndarray, targets: list[int]) -> np.ndarray:
     """Δxᶜ = xᶜ − xᶜ_desired, (|C|, l), m: current minus desired, for the target features in order."""
@@ -33,7 +35,7 @@ class Score:
     task_time_s: float | None  # first time under the tolerance (None: never)
 
 
-def score_trajectory(times_s, errors_m, tolerance_m: float = 0.05, time_budget_s: float = 30.0) -> Score:
+def score_trajectory(times_s, errors_m, tolerance_m: float = TOLERANCE_M, time_budget_s: float = TIME_BUDGET_S) -> Score:
     """Score a whole run (times from the start of the goal, s; task errors, m), the paper's way.
 
     Samples after the time budget are ignored; the final error is the last one within the budget.
@@ -58,8 +60,8 @@ class GoalScore:
     `settle_window_s` and moved less than `settle_band_m` in that window; else at the budget.
     """
 
-    tolerance_m: float = 0.05
-    time_budget_s: float = 30.0
+    tolerance_m: float = TOLERANCE_M
+    time_budget_s: float = TIME_BUDGET_S
     stop_when: Literal["settled", "budget"] = "settled"
     settle_window_s: float = 1.0
     settle_band_m: float = 0.002

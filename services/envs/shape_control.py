@@ -27,8 +27,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from schemas.paper import CONTROL_PERIOD_S, TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import DEFAULT_FEATURES, task_spec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.bounds import axis_limits
 from services.controller.scoring import GoalScore, task_error_norm
 from services.core.rig_limits import twin_rig
@@ -69,7 +69,7 @@ class ShapeControlEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, task: str = "2d", dlo: str = "train", goals: str | Path | None = None,
-                 m: int = DEFAULT_FEATURES, tolerance_m: float = 0.05, time_budget_s: float = 30.0,
+                 m: int = DEFAULT_FEATURES, tolerance_m: float = TOLERANCE_M, time_budget_s: float = TIME_BUDGET_S,
                  period_s: float = CONTROL_PERIOD_S, goal_motion_s: tuple[float, float] = MOTION_S,
                  physics: str | None = None):
         """dlo: the objects (a `--dlo` name: train, test, train-3, …), one drawn per reset; goals: a goals

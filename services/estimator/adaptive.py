@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import task_spec
-from schemas.timing import CONTROL_PERIOD_S
 from services.estimator import core
 from services.estimator.model import RBFNModel, load_checkpoint, shipped_model_path
 

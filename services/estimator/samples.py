@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.timing import CONTROL_PERIOD_S
+from schemas.paper import CONTROL_PERIOD_S
 
 
 @dataclass

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import task_spec
-from schemas.timing import CONTROL_PERIOD_S
 from services.estimator import core
 from services.estimator.samples import Samples
 

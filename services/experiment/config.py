@@ -8,6 +8,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
+from schemas.paper import TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.controller.mppi import MPPIConfig
@@ -44,8 +45,8 @@ class EvalConfig(BaseModel):
     features: Literal["twin", "vision"] = Field("twin", description="what the controller sees: the twin's ground "
                                                                  "truth, or its camera through dlo vision's pipeline")
     vision: VisionLoopConfig = Field(default_factory=VisionLoopConfig, description="features=vision: camera and pipeline")
-    tolerance_m: float = Field(0.05, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
-    time_budget_s: float = Field(30.0, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
+    tolerance_m: float = Field(TOLERANCE_M, gt=0, description="success: final task error under this, m (the paper: 5 cm)")
+    time_budget_s: float = Field(TIME_BUDGET_S, gt=0, description="control time per case, s of sim time (the paper: 30 s)")
     realism: Realism = Field(default_factory=Realism, description="feature noise and actuation delay (none by default)")
 
     @classmethod

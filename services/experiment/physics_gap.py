@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import task_spec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, integrate_pose
 from services.robot_io.motion import RandomMotion
 from services.robot_io.safety import apply_safety

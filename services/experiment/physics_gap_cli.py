@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TASKS
-from schemas.timing import CONTROL_PERIOD_S
 from services.robot_io.options import dlo_options
 
 

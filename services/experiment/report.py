@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.timing import CONTROL_PERIOD_S
+from schemas.paper import CONTROL_PERIOD_S, TOLERANCE_M
 from services.experiment.config import METHOD_LABELS, METHODS
 from services.provenance import made_with
 
@@ -116,7 +116,7 @@ def markdown_table(summaries: list[dict], with_paper: bool = True) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_errors(cases: list[dict], path: Path, title: str, tolerance_m: float = 0.05) -> None:
+def plot_errors(cases: list[dict], path: Path, title: str, tolerance_m: float = TOLERANCE_M) -> None:
     """Task error against time for every case (thin), their median (thick), and the tolerance."""
     import matplotlib
 
@@ -161,7 +161,7 @@ def write_outputs(out_dir: Path, cases: list[dict], summary: dict) -> None:
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out_dir / "table.md").write_text(markdown_table([summary]))
     title = f"{summary['task']} · {row_label(summary)}: {summary['successes']}/{summary['cases']} succeeded"
-    plot_errors(cases, out_dir / "errors.png", title, summary.get("tolerance_m", 0.05))
+    plot_errors(cases, out_dir / "errors.png", title, summary.get("tolerance_m", TOLERANCE_M))
 
 
 def runs_table(runs: dict[str, dict]) -> str:

@@ -19,6 +19,7 @@ from typing import Callable, Literal
 import numpy as np
 from pydantic import BaseModel, Field
 
+from schemas.paper import TIME_BUDGET_S
 from schemas.tasks import TaskName
 from services.core.choices import DEFAULT_PHYSICS, PhysicsName
 from services.robot_io.twin.catalogue import HELD_OUT, DLOParams, ood_dlo, random_dlo
@@ -38,7 +39,7 @@ class SweepConfig(BaseModel):
     workers: int = Field(2, ge=1, le=64)
     physics: PhysicsName = Field(DEFAULT_PHYSICS, description="the twin's engine: the goals are made on it (their "
                                                               "files say so) and every method runs on it")
-    time_budget_s: float = Field(30.0, gt=0, description="control time per goal, s of sim time (the paper: 30 s)")
+    time_budget_s: float = Field(TIME_BUDGET_S, gt=0, description="control time per goal, s of sim time (the paper: 30 s)")
     sequence: bool = Field(False, description="run each object's goals one after another, each from where the last "
                                               "one left the object (the first from the straight start), as an "
                                               "operator's session; the objects run side by side on the workers")

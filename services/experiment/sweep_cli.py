@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from schemas.paper import TIME_BUDGET_S
 from schemas.tasks import TASKS
 from services.experiment.config import METHODS
 from services.options import physics_option, ray_option
@@ -26,7 +27,7 @@ from services.options import physics_option, ray_option
               help="random: new objects from the training distribution; held-out: the catalogue's held-out "
                    "objects; ood: outside the training ranges (length, stiffness, rest curvature).")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Spawned processes.")
-@click.option("--budget-s", "time_budget_s", type=click.FloatRange(min=0, min_open=True), default=30.0, show_default=True,
+@click.option("--budget-s", "time_budget_s", type=click.FloatRange(min=0, min_open=True), default=TIME_BUDGET_S, show_default=True,
               help="Control time per goal, s of sim time (the paper: 30 s).")
 @click.option("--sequence", is_flag=True,
               help="Run each object's goals one after another, each from where the last one left the object "

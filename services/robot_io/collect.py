@@ -14,8 +14,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 from tqdm import tqdm
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
-from schemas.timing import CONTROL_PERIOD_S
 from services.robot_io.dataset import Dataset, save_dataset
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.timing import CONTROL_PERIOD_S
+from schemas.paper import CONTROL_PERIOD_S
 
 ARRAYS = ("x", "x_dot", "r_dot", "ends_pos", "ends_quat", "dlo_id", "episode", "step", "grip_error_m", "max_bend_rad")
 

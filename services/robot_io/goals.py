@@ -19,8 +19,8 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.messages import GoalShape
+from schemas.paper import CONTROL_PERIOD_S, TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
-from schemas.timing import CONTROL_PERIOD_S
 from services.robot_io.motion import MotionConfig, RandomMotion
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
 from services.core.choices import DEFAULT_PHYSICS, PhysicsName
@@ -60,8 +60,8 @@ class GoalsFile(BaseModel):
     start: StartState
     goals: list[Goal]
 
-    def goal_message(self, index: int, goal_id: str | None = None, tolerance_m: float = 0.05,
-                     time_budget_s: float = 30.0) -> GoalShape:
+    def goal_message(self, index: int, goal_id: str | None = None, tolerance_m: float = TOLERANCE_M,
+                     time_budget_s: float = TIME_BUDGET_S) -> GoalShape:
         """The GoalShape of goal `index`: its target features' desired positions (and the end poses)."""
         goal = self.goals[index]
         return GoalShape(goal_id=goal_id or f"goal-{index}", targets=goal.targets,

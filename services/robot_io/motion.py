@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, Field
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, integrate_pose, x_axis
 
 REDRAWS = 30

@@ -13,8 +13,8 @@ from typing import Callable
 import numpy as np
 from pydantic import BaseModel
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 
 
 @dataclass

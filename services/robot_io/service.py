@@ -32,7 +32,7 @@ from pydantic import BaseModel, Field
 
 from schemas.keys import FEATURES_TWIN, ROBOT_COMMAND, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE, ROBOT_STATE
 from schemas.messages import EndEffectorState, FeaturePositions, RobotRequest, RobotResponse, VelocityCommand
-from schemas.timing import CONTROL_PERIOD_S
+from schemas.paper import CONTROL_PERIOD_S
 from services.bus.config import BusConfig
 from services.bus.lifecycle import Service, run_service
 from services.bus.typed import Invalid

@@ -16,7 +16,7 @@ from collections import Counter
 import numpy as np
 from tqdm import tqdm
 
-from schemas.timing import CONTROL_PERIOD_S
+from schemas.paper import CONTROL_PERIOD_S
 from services.core.frames import decode_frame
 from services.robot_io.twin.camera import TwinCamera, TwinCameraConfig
 from services.vision.fusion import CameraViews

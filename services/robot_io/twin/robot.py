@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, integrate_pose, quat_from_rotvec, quat_multiply
 from services.robot_io.robot import AppliedAction, Robot, RobotState
 from services.robot_io.safety import apply_safety

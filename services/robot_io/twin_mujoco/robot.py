@@ -20,8 +20,8 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import integrate_pose, quat_from_rotvec, quat_multiply
 from services.robot_io.robot import AppliedAction
 from services.robot_io.twin.robot import Observation, TwinRobot

@@ -24,8 +24,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskSpec
-from schemas.timing import CONTROL_PERIOD_S
 from services.core.kinematics import end_twists, task_vector
 from services.core.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
