@@ -28,10 +28,10 @@ class SecureBus:
         return json.loads(self.file(role).read_text())
 
 
-def fresh_credentials(credentials: Path) -> str:
-    """A fresh stack's credentials for TLS at a free loopback port; the endpoint."""
+def fresh_credentials(credentials: Path, mtls: bool = False) -> str:
+    """A fresh stack's credentials for TLS at a free loopback port (`mtls`: client certificates too); the endpoint."""
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    make_credentials(credentials, endpoint, ["127.0.0.1", "localhost"])
+    make_credentials(credentials, endpoint, ["127.0.0.1", "localhost"], mtls)
     return endpoint
 
 

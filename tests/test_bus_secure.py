@@ -118,6 +118,22 @@ def test_a_wrong_password_is_refused(stack):
     assert not refused(sec.config("controller"))  # the right one gets in
 
 
+def test_with_mtls_a_password_without_the_clients_certificate_is_refused(tmp_path):
+    credentials = tmp_path / "credentials"
+    with secure_router(credentials, fresh_credentials(credentials, mtls=True)) as sec:
+        controller = sec.config("controller")
+        assert not refused(controller)  # its certificate (CN controller, the stack's CA) and its password
+        bare = json.loads(json.dumps(controller))
+        for key in ("enable_mtls", "connect_certificate_base64", "connect_private_key_base64"):
+            del bare["transport"]["link"]["tls"][key]
+        assert refused(bare)  # the right password alone
+        rotated = sec.config("viewer")["transport"]["link"]["tls"]
+        swapped = json.loads(json.dumps(controller))
+        swapped["transport"]["link"]["tls"]["connect_private_key_base64"] = rotated["connect_private_key_base64"]
+        assert refused(swapped)  # a certificate with another user's key
+    assert b"PRIVATE KEY" not in (credentials / "router" / "clients-ca.crt").read_bytes()  # the CA's key stays in DIR-ca
+
+
 @pytest.mark.stack
 def test_the_viewer_cannot_put_a_goal(stack):
     sec, watch = stack

@@ -78,6 +78,26 @@ def test_secure_needs_a_tls_endpoint_and_keeps_to_the_one_its_credentials_are_fo
     assert other.returncode == 2 and "were made for tls/127.0.0.1:9" in other.stderr
 
 
+def test_mtls_credentials_are_made_rotated_and_asked_for_consistently(tmp_path):
+    alone = dlo("up", "--mtls", "--connect", f"tls/127.0.0.1:{free_port()}", "--run-dir", str(tmp_path / "a"))
+    assert alone.returncode == 2 and "--mtls is a kind of --secure stack" in alone.stderr
+    folder, endpoint = tmp_path / "credentials", "tls/127.0.0.1:9"
+    assert dlo("credentials", "make", "--dir", str(folder), "--connect", endpoint, "--mtls").returncode == 0
+
+    def tls(role, where=folder):
+        return json.loads((where / role / "zenoh.json5").read_text())["transport"]["link"]["tls"]
+
+    first = tls("vision")["connect_certificate_base64"]
+    assert tls("vision")["enable_mtls"] and first != tls("controller")["connect_certificate_base64"]
+    assert dlo("credentials", "rotate", "--dir", str(folder), "vision").returncode == 0
+    assert tls("vision")["connect_certificate_base64"] not in ("", first)  # a new certificate with the password
+    plain = tmp_path / "plain"
+    assert dlo("credentials", "make", "--dir", str(plain), "--connect", endpoint).returncode == 0
+    assert "enable_mtls" not in tls("vision", plain) and "connect_certificate_base64" not in tls("vision", plain)
+    again = dlo("credentials", "make", "--dir", str(plain), "--connect", endpoint, "--mtls")
+    assert again.returncode == 1 and "made without client certificates" in again.stderr
+
+
 def test_the_compose_file_gives_each_service_its_role_and_passes_the_stack_settings(tmp_path):
     env = {"DLO_CREDENTIALS": "/srv/creds", "DLO_INSECURE": "1", "DLO_LISTEN": "tls/10.0.0.5:7447"}
     plans = {p.name: p for p in load_plan(DEFAULT_COMPOSE, {**env, "COMPOSE_PROFILES": "vision"})}

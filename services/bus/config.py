@@ -32,7 +32,7 @@ def ca_dir_of(credentials: Path) -> Path:
 
 
 FILE_SETTINGS = ("transport/link/tls/listen_certificate", "transport/link/tls/listen_private_key",
-                 "transport/auth/usrpwd/dictionary_file")
+                 "transport/link/tls/root_ca_certificate", "transport/auth/usrpwd/dictionary_file")
 """Settings of a Zenoh file that name files: relative ones are relative to the file's own folder."""
 
 

@@ -5,6 +5,7 @@ complete Zenoh configuration per role (what `zenoh.Config.from_file` and every `
     DIR/router/router.crt, router.key, passwords.txt     (its paths are relative to its folder)
     DIR/router/operators.json              the operators added by name, and the rigs each may act on
     DIR/<role>/zenoh.json5                 a client of the router: endpoint, the CA (inline), user and password
+                                           (--mtls: and its own client certificate and key, inline, CN = the user)
     DIR-ca/ca.crt, ca.key                  the stack's own certificate authority, beside DIR, not in it
 
 Each folder is all that its process needs: `dlo up` shows each service its own folder only, the compose file mounts
@@ -79,39 +80,51 @@ def _pem(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
 
-def router_config(endpoint: str, operators: dict[str, list[str]] | None = None) -> dict:
-    """The router's configuration (`operators`: users by name, the rigs each may act on); its files are named
-    relative to its own folder (BusConfig resolves them)."""
+MTLS_CA = "clients-ca.crt"
+"""In the router's folder with --mtls: the CA that client certificates must be signed by."""
+
+
+def router_config(endpoint: str, operators: dict[str, list[str]] | None = None, mtls: bool = False) -> dict:
+    """The router's configuration (`operators`: users by name, the rigs each may act on; `mtls`: every client
+    must also show a certificate of the stack's CA); its files are named relative to its own folder (BusConfig
+    resolves them)."""
+    tls = {"listen_certificate": "router.crt", "listen_private_key": "router.key"}
+    if mtls:
+        tls.update(enable_mtls=True, root_ca_certificate=MTLS_CA)
     return {
         "mode": "router",
         "listen": {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
-            "link": {"tls": {"listen_certificate": "router.crt", "listen_private_key": "router.key"},
-                     "tx": {"lease": 1000}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
+            "link": {"tls": tls, "tx": {"lease": 1000}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
             "auth": {"usrpwd": {"dictionary_file": PASSWORDS}},
         },
         "access_control": access_control(operators=operators),
     }
 
 
-def client_config(endpoint: str, ca_pem: bytes, user: str, password: str) -> dict:
-    """A complete client configuration; the CA is inline, so the file works wherever it is copied."""
+def client_config(endpoint: str, ca_pem: bytes, user: str, password: str,
+                  client_pem: tuple[bytes, bytes] | None = None) -> dict:
+    """A complete client configuration; the CA (and `client_pem`, the client's certificate and key for mutual
+    TLS) inline, so the file works wherever it is copied."""
+    tls = {"root_ca_certificate_base64": base64.b64encode(ca_pem).decode()}
+    if client_pem is not None:
+        tls.update(enable_mtls=True, connect_certificate_base64=base64.b64encode(client_pem[0]).decode(),
+                   connect_private_key_base64=base64.b64encode(client_pem[1]).decode())
     return {
         "mode": "client",
         "connect": {"endpoints": [endpoint], "timeout_ms": 3000},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {
-            "link": {"tls": {"root_ca_certificate_base64": base64.b64encode(ca_pem).decode()}, "tx": {"lease": 1000},
-                     "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
+            "link": {"tls": tls, "tx": {"lease": 1000}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
             "auth": {"usrpwd": {"user": user, "password": password}},
         },
     }
 
 
-def make_credentials(directory: Path, endpoint: str, hosts: list[str]) -> None:
+def make_credentials(directory: Path, endpoint: str, hosts: list[str], mtls: bool = False) -> None:
     """Write a fresh CA (in DIR-ca), router certificate (valid for `hosts`, names or IP addresses), passwords and
-    configs."""
+    configs (`mtls`: and a client certificate per user, which the router then requires)."""
     directory = Path(directory)
     ca_dir = ca_dir_of(directory)
     ca_key = ec.generate_private_key(ec.SECP256R1())
@@ -122,7 +135,9 @@ def make_credentials(directory: Path, endpoint: str, hosts: list[str]) -> None:
     _write(ca_dir / "ca.key", _key_pem(ca_key), private=True)
     _write(directory / "router" / "router.crt", _pem(router) + _pem(ca), private=False)
     _write(directory / "router" / "router.key", _key_pem(router_key), private=True)
-    _write(role_config(directory, "router"), json.dumps(router_config(endpoint), indent=2), private=True)
+    if mtls:
+        _write(directory / "router" / MTLS_CA, _pem(ca), private=False)
+    _write(role_config(directory, "router"), json.dumps(router_config(endpoint, mtls=mtls), indent=2), private=True)
     os.chmod(directory, 0o700)
     _write_passwords(directory, {})
     for role in ROLES:
@@ -144,8 +159,9 @@ def _write_router(directory: Path, operators: dict[str, list[str]]) -> None:
     """The router's operators and configuration, rewritten where they changed (a running router starts again
     with them: services/bus/router.py)."""
     endpoint = json.loads(role_config(directory, "router").read_text())["listen"]["endpoints"][0]
+    config = router_config(endpoint, operators, mtls=needs_client_certificates(directory))
     for path, text in ((Path(directory) / "router" / OPERATORS, json.dumps(operators, indent=2)),
-                       (role_config(directory, "router"), json.dumps(router_config(endpoint, operators), indent=2))):
+                       (role_config(directory, "router"), json.dumps(config, indent=2))):
         if not path.exists() or path.read_text() != text:
             _write(path, text, private=True)
 
@@ -174,20 +190,38 @@ def _write_passwords(directory: Path, passwords: dict[str, str]) -> None:
     _write(Path(directory) / "router" / PASSWORDS, "".join(f"{u}:{p}\n" for u, p in passwords.items()), private=True)
 
 
+def needs_client_certificates(directory: Path) -> bool:
+    """Whether the router of these credentials requires mutual TLS (they were made with --mtls)."""
+    tls = json.loads(role_config(directory, "router").read_text())["transport"]["link"]["tls"]
+    return bool(tls.get("enable_mtls"))
+
+
+def client_certificate(directory: Path, user: str) -> tuple[bytes, bytes]:
+    """A certificate (CN = `user`) and key for mutual TLS, signed by the stack's CA: its key is read from DIR-ca,
+    so only `dlo credentials` and `dlo up`, which keep it, can issue one."""
+    ca_dir = ca_dir_of(Path(directory))
+    ca = x509.load_pem_x509_certificate((ca_dir / "ca.crt").read_bytes())
+    ca_key = serialization.load_pem_private_key((ca_dir / "ca.key").read_bytes(), password=None)
+    key = ec.generate_private_key(ec.SECP256R1())
+    return _pem(_certificate(user, key, ca.subject, ca_key, False, [])), _key_pem(key)
+
+
 def issue(directory: Path, user: str) -> Path:
-    """A new password for `user` (a role, or an operator by name): its zenoh.json5 rewritten, the router's
-    dictionary updated (a running `dlo router` starts again with it: the old password is refused); the path."""
+    """A new password for `user` (a role, or an operator by name), and a new client certificate where the router
+    requires one: its zenoh.json5 rewritten, the router's dictionary updated (a running `dlo router` starts again
+    with it: the old password is refused); the path."""
     directory = Path(directory)
     router = json.loads(role_config(directory, "router").read_text())
     chain = (directory / "router" / "router.crt").read_bytes()
     ca_pem = chain[chain.rindex(b"-----BEGIN CERTIFICATE-----"):]  # the router's certificate, then the CA's
+    client_pem = client_certificate(directory, user) if needs_client_certificates(directory) else None
     password = secrets.token_urlsafe(24)
     passwords = _passwords(directory)
     passwords[user] = password
     _write_passwords(directory, passwords)
     path = role_config(directory, user)
-    _write(path, json.dumps(client_config(router["listen"]["endpoints"][0], ca_pem, user, password), indent=2),
-           private=True)
+    config = client_config(router["listen"]["endpoints"][0], ca_pem, user, password, client_pem)
+    _write(path, json.dumps(config, indent=2), private=True)
     return path
 
 
@@ -209,18 +243,21 @@ def revoke(directory: Path, user: str) -> bool:
     return True
 
 
-def ensure_credentials(directory: Path, endpoint: str, hosts: list[str]) -> bool:
+def ensure_credentials(directory: Path, endpoint: str, hosts: list[str], mtls: bool = False) -> bool:
     """Make the credentials unless the folder has them already (for this endpoint: ValueError when they were
     made for another one, whose certificate the clients would not accept); True when they were made now. A
     service's or the supervisor's missing file is issued again (a revoked operator or viewer stays revoked), and
     the router's rights are those of this version."""
     if not role_config(directory, "router").exists():
-        make_credentials(directory, endpoint, hosts)
+        make_credentials(directory, endpoint, hosts, mtls)
         return True
     made_for = json.loads(role_config(directory, "router").read_text())["listen"]["endpoints"]
     if made_for != [endpoint]:
         raise ValueError(f"the credentials in {directory} were made for {', '.join(made_for)}, not {endpoint}: "
                          f"use that endpoint, another --run-dir, or delete the folder to make new ones")
+    if mtls and not needs_client_certificates(directory):
+        raise ValueError(f"the credentials in {directory} were made without client certificates (--mtls): "
+                         f"delete the folder to make new ones, or leave --mtls out")
     for role in (*SERVICES, "supervisor"):
         if not role_config(directory, role).exists():
             issue(directory, role)

@@ -30,16 +30,20 @@ def credentials():
 @dir_option
 @click.option("--connect", required=True, help="The router's endpoint, as clients reach it: tls/HOST:PORT.")
 @click.option("--host", "hosts", multiple=True, help="Further names or addresses the router is reached by (repeat).")
-def make(directory: Path, connect: str, hosts: tuple[str, ...]):
+@click.option("--mtls", is_flag=True, help="Mutual TLS: a client certificate per user (CN = the user, signed by the "
+                                           "stack's CA), inline in its zenoh.json5; the router refuses a client without one.")
+def make(directory: Path, connect: str, hosts: tuple[str, ...], mtls: bool):
     """Make them, or say where they are; prints paths only, never a key or password.
 
     \b
-    Example:  dlo credentials make --dir /srv/dlo/credentials --connect tls/router:7447 --host 10.0.0.5
+    Examples:
+      dlo credentials make --dir /srv/dlo/credentials --connect tls/router:7447 --host 10.0.0.5
+      dlo credentials make --dir /srv/dlo/credentials --connect tls/router:7447 --mtls
     """
     if not connect.startswith("tls/"):
         raise click.BadParameter("a secure endpoint is tls/HOST:PORT", param_hint="--connect")
     try:
-        made = ensure_credentials(directory, connect, sorted({host_of(connect), *hosts, "localhost", "127.0.0.1"}))
+        made = ensure_credentials(directory, connect, sorted({host_of(connect), *hosts, "localhost", "127.0.0.1"}), mtls)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
     click.echo(f"{'made' if made else 'kept the'} credentials in {directory}: <role>/zenoh.json5 for each role; "
@@ -55,7 +59,8 @@ def _has_router(directory: Path) -> None:
 @dir_option
 @click.argument("role")
 def rotate(directory: Path, role: str):
-    """Give ROLE (or an operator added by name) a new password: its zenoh.json5 is rewritten, the old one refused.
+    """Give ROLE (or an operator added by name) a new password (and, with --mtls credentials, a new client
+    certificate): its zenoh.json5 is rewritten, the old one refused.
 
     \b
     Example:  dlo credentials rotate --dir /srv/dlo/credentials vision

@@ -74,6 +74,9 @@ def print_state(state: dict) -> None:
 @click.option("--secure", is_flag=True,
               help="TLS, a password per role and the router's access control (needs --connect tls/HOST:PORT); "
                    "credentials are made on first use under RUN_DIR/credentials/.")
+@click.option("--mtls", is_flag=True,
+              help="With --secure: every client also shows a certificate of the stack's CA (mutual TLS), made with "
+                   "the credentials (`dlo credentials make --mtls`).")
 @click.option("--insecure", is_flag=True, help="Let the router listen off loopback without TLS and authentication.")
 @click.option("--realtime", is_flag=True,
               help="Give robot_io, the estimator and the controller real-time scheduling (SCHED_FIFO) and, with 4+ "
@@ -89,7 +92,7 @@ def print_state(state: dict) -> None:
 @compose_option
 @run_dir_option
 @bus_options
-def up(task, clock, dlo_name, dlo_seed, record_dir, foreground, timeout_s, secure, insecure, realtime, robot,
+def up(task, clock, dlo_name, dlo_seed, record_dir, foreground, timeout_s, secure, mtls, insecure, realtime, robot,
        features_source, cameras, physics, compose_path, run_dir, bus_config: BusConfig):
     """Start the stack: router, recorder, robot_io (twin), estimator, controller (and vision with
     --features vision).
@@ -110,13 +113,14 @@ def up(task, clock, dlo_name, dlo_seed, record_dir, foreground, timeout_s, secur
       dlo up --task 3d --robot ur-sim                  two UR stand-ins, the UR5 backend, the real ur-rtde
       dlo up --connect tcp/127.0.0.1:7500              a second stack beside the first
       dlo up --secure --connect tls/10.0.0.5:7447      TLS, passwords and access control per role
+      dlo up --secure --mtls --connect tls/10.0.0.5:7447   and a client certificate per role (mutual TLS)
       dlo down                                         (with the same --connect)
     """
     run_dir = _run_dir(run_dir, bus_config)
     endpoint = bus_config.connect[0]
     dlo_name = object_name(dlo_name, dlo_seed)
     try:
-        security = security_variables(endpoint, run_dir, secure, insecure)
+        security = security_variables(endpoint, run_dir, secure, insecure, mtls)
         check_twin_cameras(task, cameras)
         check_twin_physics(physics, features_source == "vision")
         features = features_variables(features_source, cameras)

@@ -56,10 +56,13 @@ def robot_variables(robot: str, task: str, clock: str) -> dict[str, str]:
             "ur_sim_host_0": hosts[0], "ur_sim_host_1": hosts[1]}
 
 
-def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: bool) -> dict[str, str]:
+def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: bool,
+                       mtls: bool = False) -> dict[str, str]:
     """What deploy/compose.yaml needs for a secure stack (DLO_CREDENTIALS, made on first use under
-    RUN_DIR/credentials) or for a router allowed off loopback unsecured (DLO_INSECURE); StackError when the
-    endpoint cannot be secured."""
+    RUN_DIR/credentials; `mtls`: with client certificates) or for a router allowed off loopback unsecured
+    (DLO_INSECURE); StackError when the endpoint cannot be secured."""
+    if mtls and not secure:
+        raise StackError("--mtls is a kind of --secure stack: give both")
     if not secure:
         return {"insecure": "1"} if insecure else {}
     if insecure:
@@ -71,7 +74,7 @@ def security_variables(endpoint: str, run_dir: Path, secure: bool, insecure: boo
     host, _ = host_port(endpoint)
     credentials = Path(run_dir).resolve() / "credentials"
     try:
-        ensure_credentials(credentials, endpoint, sorted({host, "localhost", "127.0.0.1"}))
+        ensure_credentials(credentials, endpoint, sorted({host, "localhost", "127.0.0.1"}), mtls)
     except ValueError as e:
         raise StackError(str(e)) from None
     return {"credentials": str(credentials)}
