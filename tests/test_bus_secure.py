@@ -22,8 +22,8 @@ from schemas.tasks import task_spec
 from secure_bus import flush, fresh_credentials, open_raw, secure_router
 from services.bus import Bus, BusConfig
 from services.bus.acl import ROLES
-from services.bus.config import ca_dir_of
-from services.bus.exposure import exposure_refusal
+from services.bus.config import ca_dir_of, role_config_file
+from services.bus.exposure import arm_refusal, exposure_refusal
 from services.robot_io.service import ServiceConfig, serve
 from services.robot_io.ur5.backend import UR5Robot
 from services.robot_io.ur5.config import ArmFrame, FixedEnd, TableFile, UR5Config
@@ -209,6 +209,20 @@ def test_secure_by_default_off_loopback():
     assert "authentication" in exposure_refusal(["tls/10.0.0.5:7447"], authenticated=False, insecure=False)
     assert exposure_refusal(["tls/10.0.0.5:7447"], authenticated=True, insecure=False) == ""
     assert exposure_refusal(["tcp/0.0.0.0:7447"], authenticated=False, insecure=True) == ""
+
+
+def test_real_arms_are_driven_only_from_a_bus_that_knows_who_is_on_it(tmp_path):
+    plain = BusConfig(mode="client", connect=["tcp/127.0.0.1:7447"]).zenoh_config()
+    assert "refusing to drive real arms" in arm_refusal(plain, insecure=False)
+    assert arm_refusal(plain, insecure=True) == ""
+    fresh_credentials(tmp_path / "pw")
+    fresh_credentials(tmp_path / "certs", mtls=True)
+    for made in ("pw", "certs"):
+        role = BusConfig.from_file(role_config_file(tmp_path / made, "robot_io")).zenoh_config()
+        assert arm_refusal(role, insecure=False) == ""
+    bare = json.loads(role_config_file(tmp_path / "pw", "robot_io").read_text())
+    del bare["transport"]["auth"]  # TLS, but no user: the router may let anyone in
+    assert "refusing" in arm_refusal(zenoh.Config.from_json5(json.dumps(bare)), insecure=False)
 
 
 def test_the_router_says_why_it_will_not_listen_off_loopback():

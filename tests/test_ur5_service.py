@@ -69,7 +69,7 @@ def test_a_signal_stops_then_stops_the_script(router, bus, tmp_path, sig):
     state = bus.latest(ROBOT_STATE)
     proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "ur5_fake.py"), str(calls), "ur-signal",
                              "robot-io", "--backend", "ur5", "--task", "real2d", "--host", "ur-signal",
-                             "--table-frame", str(table), "--connect", router],
+                             "--table-frame", str(table), "--connect", router, "--insecure"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert wait_until(lambda: state.value is not None, 30)
@@ -89,7 +89,7 @@ def test_no_robot_reachable_exits_non_zero_within_seconds(router, tmp_path):
     TableFile(arms=[ArmFrame()], fixed_ends=[FixedEnd(end=1, pos_m=[0.3, 0.0, 0.0])]).save(table)
     t0 = time.monotonic()
     proc = dlo_process("robot-io", "--backend", "ur5", "--task", "real2d", "--host", "127.0.0.1",
-                       "--table-frame", str(table), "--connect", router, stdout=subprocess.PIPE,
+                       "--table-frame", str(table), "--connect", router, "--insecure", stdout=subprocess.PIPE,
                        stderr=subprocess.PIPE, text=True)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 1 and time.monotonic() - t0 < 10, err
@@ -100,6 +100,7 @@ def test_no_robot_reachable_exits_non_zero_within_seconds(router, tmp_path):
     (["--host", "10.0.0.1"], "give --table-frame"),
     (["--dry-run", "--clock", "sim", "--host", "a", "--host", "b"], "drives 1 end(s): give 1 --host"),
     (["--table-frame", "TABLE", "--clock", "sim"], "a real arm runs on wall time"),
+    (["--table-frame", "TABLE", "--host", "10.0.0.1"], "refusing to drive real arms from a bus that does not authenticate"),
 ])
 def test_setup_mistakes_are_explained(router, tmp_path, args, why):
     table = tmp_path / "table.json"

@@ -40,6 +40,24 @@ def exposure_refusal(listen: list[str], authenticated: bool, insecure: bool) -> 
             f"--bus-config credentials/router/zenoh.json5`), or --insecure on a network you trust.")
 
 
+def shows_who_it_is(cfg: zenoh.Config) -> bool:
+    """A client's side of it: this process gives the router a user and password, or a client certificate (a
+    router that authenticates refuses a client that gives neither, so a bus this process reached without them
+    lets anyone in)."""
+    return (json.loads(cfg.get_json("transport/auth/usrpwd/user")) is not None
+            or bool(json.loads(cfg.get_json("transport/link/tls/enable_mtls"))))
+
+
+def arm_refusal(cfg: zenoh.Config, insecure: bool) -> str:
+    """Why real arms must not be driven from this bus ('' when they may): not from one that lets anyone in,
+    unless the operator said --insecure."""
+    if insecure or shows_who_it_is(cfg):
+        return ""
+    return ("refusing to drive real arms from a bus that does not authenticate its clients: anyone who reaches it "
+            "could move them. Start the stack with `dlo up --secure` (each service then has its role's "
+            "credentials) or pass --bus-config with a role's zenoh.json5; or say --insecure on a network you trust.")
+
+
 def authenticates(cfg: zenoh.Config) -> bool:
     """The router checks who connects: a user/password dictionary, or client certificates (mutual TLS)."""
     return (json.loads(cfg.get_json("transport/auth/usrpwd/dictionary_file")) is not None

@@ -42,9 +42,12 @@ TASK = click.Choice(list(TASKS))
 @click.option("--ur-sim", "ur_sim", envvar="DLO_UR_SIM", default=None, metavar="HOST[,HOST]",
               help="ur5: the arms are `dlo ur-sim` stand-ins at these addresses (the first one per driven end), on "
                    "the stand-in rig's table frame; the twin plays the object, its ends following the arms.")
+@click.option("--insecure", is_flag=True, envvar="DLO_INSECURE",
+              help="ur5: drive real arms from a bus that does not authenticate its clients (a network you trust; "
+                   "`dlo up --insecure` sets it). Without it they are driven only from a secure stack's bus.")
 @realtime_option
 def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dlo, physics, hosts, table_frame, dry_run,
-             ur5_config, ur_sim, realtime):
+             ur5_config, ur_sim, insecure, realtime):
     """Drive a robot from velocity commands on the bus and publish its state (and, on the twin, the
     ground-truth features).
 
@@ -56,7 +59,8 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
       dlo robot-io --task 3d --physics mujoco        the object in MuJoCo instead of PyBullet
       dlo robot-io --task 2d --camera                also camera frames at 10 Hz, for `dlo vision`
       dlo robot-io --task 3d --camera --cameras 2    front and side views, for `dlo vision --cameras 2`
-      dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json   the real arm
+      dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json \\
+          --bus-config credentials/robot_io/zenoh.json5   the real arm, from a secure stack's bus
       dlo robot-io --backend ur5 --task real2d --dry-run   shadow mode: logs each speedL, the twin moves
       dlo robot-io --backend ur5 --task real2d --ur-sim 127.0.0.2   real ur-rtde, a `dlo ur-sim` arm, twin object
     Subscribes dlo/<rig>/robot/command; publishes dlo/<rig>/robot/state and dlo/<rig>/features/twin.
@@ -78,6 +82,12 @@ def robot_io(bus_config, backend, task, clock, m, camera, camera_hz, cameras, dl
         from services.robot_io.ur5.driver import UR5SetupError
 
         robot = ur5_robot(task, hosts, table_frame, dry_run, ur5_config, clock, dlo, m, ur_sim)
+        if not dry_run and not ur_sim:  # real arms (a dry run and the stand-ins move nothing real)
+            from services.bus.exposure import arm_refusal
+
+            why = arm_refusal(bus_config.zenoh_config(), insecure)
+            if why:
+                raise click.UsageError(why)
         try:
             serve(robot, ServiceConfig(clock=clock), bus_config, realtime=rt)
         except UR5SetupError as e:  # no robot, or the table file lacks what the task needs: exit 1, say why
