@@ -118,7 +118,7 @@ def test_a_wrong_password_is_refused(stack):
     assert not refused(sec.config("controller"))  # the right one gets in
 
 
-def test_with_mtls_a_password_without_the_clients_certificate_is_refused(tmp_path):
+def test_with_mtls_a_user_needs_its_own_certificate_as_well_as_its_password(tmp_path):
     credentials = tmp_path / "credentials"
     with secure_router(credentials, fresh_credentials(credentials, mtls=True)) as sec:
         controller = sec.config("controller")
@@ -127,10 +127,24 @@ def test_with_mtls_a_password_without_the_clients_certificate_is_refused(tmp_pat
         for key in ("enable_mtls", "connect_certificate_base64", "connect_private_key_base64"):
             del bare["transport"]["link"]["tls"][key]
         assert refused(bare)  # the right password alone
-        rotated = sec.config("viewer")["transport"]["link"]["tls"]
+        viewers = sec.config("viewer")["transport"]["link"]["tls"]
         swapped = json.loads(json.dumps(controller))
-        swapped["transport"]["link"]["tls"]["connect_private_key_base64"] = rotated["connect_private_key_base64"]
+        swapped["transport"]["link"]["tls"]["connect_private_key_base64"] = viewers["connect_private_key_base64"]
         assert refused(swapped)  # a certificate with another user's key
+        borrowed = json.loads(json.dumps(controller))
+        borrowed["transport"]["link"]["tls"].update({k: viewers[k] for k in ("connect_certificate_base64",
+                                                                             "connect_private_key_base64")})
+        with open_raw(sec.config("robot_io")) as robot_io:  # borrowed: the viewer's certificate, the controller's
+            got: list = []                                     # password; it connects with neither's rights
+            robot_io.declare_subscriber("dlo/sim/robot/command", got.append)
+            flush(robot_io)
+            with open_raw(borrowed) as session:
+                session.put("dlo/sim/robot/command", b"{}")
+                flush(session)
+            with open_raw(controller) as session:
+                session.put("dlo/sim/robot/command", b"{}")
+                flush(session)
+            assert wait_until(lambda: len(got) == 1, 5) and len(got) == 1  # only the controller's own put arrived
     assert b"PRIVATE KEY" not in (credentials / "router" / "clients-ca.crt").read_bytes()  # the CA's key stays in DIR-ca
 
 

@@ -132,35 +132,3 @@ def test_what_a_bus_outage_lost_for_good_is_a_gap_record(tmp_path):
     missed = set(range(gap["first_sn"], gap["last_sn"] + 1))  # example i is the publisher's sample i
     assert seqs | missed == set(range(40)) and not seqs & missed
     assert gap["first_sn"] == 10 and gap["last_sn"] < 29  # some of the outage's samples came from the history
-
-
-def test_a_subscription_that_will_not_go_does_not_hold_up_the_stop(caplog):
-    import logging
-    import threading
-
-    from services.recorder.service import undeclare_within
-
-    release = threading.Event()
-
-    class Stuck:
-        undeclared = False
-
-        def undeclare(self):
-            release.wait(30)
-            self.undeclared = True
-
-    class Quick(Stuck):
-        def undeclare(self):
-            self.undeclared = True
-
-    log = logging.getLogger("test.recorder")
-    quick = Quick()
-    with caplog.at_level(logging.WARNING):
-        undeclare_within(quick, 5.0, log)
-        assert quick.undeclared and not caplog.records
-        began = time.monotonic()
-        stuck = Stuck()
-        undeclare_within(stuck, 0.2, log)
-        assert time.monotonic() - began < 5.0 and not stuck.undeclared
-        assert "not undeclared within 0.2 s" in caplog.text
-    release.set()

@@ -86,10 +86,12 @@ def role_rules(role: str, rights: Rights, rig: str = "*") -> list[dict]:
     return [_rule(f"{role}-{name}", messages, "ingress", keys) for name, messages, keys in wanted if keys]
 
 
-def access_control(roles: dict[str, Rights] = ROLES, operators: dict[str, list[str]] | None = None) -> dict:
-    """The router's `access_control` block: deny by default; each role, authenticated by its user name, gets its
-    ingress rules, and every role may receive what the router forwards (egress). `operators`: further users by
-    name, each with the operator's rights on the rigs listed (* for all)."""
+def access_control(roles: dict[str, Rights] = ROLES, operators: dict[str, list[str]] | None = None,
+                   mtls: bool = False) -> dict:
+    """The router's `access_control` block: deny by default; each role, authenticated by its user name (`mtls`:
+    and by its client certificate's common name, both at once), gets its ingress rules, and every role may
+    receive what the router forwards (egress). `operators`: further users by name, each with the operator's
+    rights on the rigs listed (* for all)."""
     rules = [_rule("receive", ALL_MESSAGES, "egress", (EVERYTHING, ADVANCED))]
     subjects, policies = [], []
     grants = [(role, rights, "*") for role, rights in roles.items()]
@@ -100,6 +102,6 @@ def access_control(roles: dict[str, Rights] = ROLES, operators: dict[str, list[s
         rules += mine
         mine_of.setdefault(user, []).extend(r["id"] for r in mine)
     for user, mine in mine_of.items():
-        subjects.append({"id": user, "usernames": [user]})
+        subjects.append({"id": user, "usernames": [user], **({"cert_common_names": [user]} if mtls else {})})
         policies.append({"id": user, "subjects": [user], "rules": ["receive", *mine]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -99,7 +99,7 @@ def router_config(endpoint: str, operators: dict[str, list[str]] | None = None, 
             "link": {"tls": tls, "tx": {"lease": 1000}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
             "auth": {"usrpwd": {"dictionary_file": PASSWORDS}},
         },
-        "access_control": access_control(operators=operators),
+        "access_control": access_control(operators=operators, mtls=mtls),
     }
 
 

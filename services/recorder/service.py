@@ -8,19 +8,6 @@ from services.bus import BusConfig, run_service
 from services.recorder.recorder import Recorder
 
 NAME = "recorder"
-UNDECLARE_WAIT_S = 3.0
-"""How long the stop waits for the subscription to go before it finishes the file anyway, s: the stack's stop
-gives the recorder 10 s before SIGKILL, which would leave a .mcap.part (whole, but for `dlo record recover`)."""
-
-
-def undeclare_within(subscriber, timeout_s: float, log) -> None:
-    """Undeclare `subscriber`, waiting at most `timeout_s` (on a loaded machine the history subscriber's
-    undeclare has taken longer than the stop allows); what arrives meanwhile is still written."""
-    done = threading.Thread(target=subscriber.undeclare, name="recorder-undeclare", daemon=True)
-    done.start()
-    done.join(timeout_s)
-    if done.is_alive():
-        log.warning("the subscription was not undeclared within %.1f s: finishing the file now", timeout_s)
 
 
 def record_until_stopped(recorder: Recorder, bus_config: BusConfig, stop: threading.Event | None = None) -> Recorder:
@@ -38,7 +25,7 @@ def record_until_stopped(recorder: Recorder, bus_config: BusConfig, stop: thread
             svc.announce()
             svc.log.info("recording %s into %s", recorder.config.keys, recorder.current_path)
             svc.wait()
-            undeclare_within(subscriber, UNDECLARE_WAIT_S, svc.log)  # nothing new after this
+            subscriber.undeclare()  # nothing new after this; the writer drains what is queued
         finally:
             recorder.stop()  # also on an error: a live writer thread would keep the interpreter from exiting
         if recorder.error is not None:
