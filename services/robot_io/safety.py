@@ -80,6 +80,16 @@ def clip_workspace(twists: np.ndarray, ends_pos: np.ndarray, limits: SafetyLimit
     return out, reasons
 
 
+def _less_separation_rate(twists: np.ndarray, u: np.ndarray, movable: tuple[bool, bool], excess: float) -> np.ndarray:
+    """`twists` with the separation rate along the chord direction `u` lowered by `excess` m/s, shared by the
+    movable ends."""
+    out = twists.copy()
+    share = np.array(movable, dtype=float) / sum(movable)
+    out[0, :3] += share[0] * excess * u
+    out[1, :3] -= share[1] * excess * u
+    return out
+
+
 def clip_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[bool, bool], limits: SafetyLimits,
                     dt_s: float) -> tuple[np.ndarray, list[str]]:
     """Remove the part of the ends' relative velocity along their chord that would leave
@@ -96,10 +106,7 @@ def clip_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[boo
     if new_rate == rate:
         return twists, []
     excess = rate - new_rate
-    out = twists.copy()
-    share = np.array(movable, dtype=float) / sum(movable)
-    out[0, :3] += share[0] * excess * u
-    out[1, :3] -= share[1] * excess * u
+    out = _less_separation_rate(twists, u, movable, excess)
     why = "over-stretch" if excess > 0 else "ends too close"
     limit = limits.max_separation_m if excess > 0 else limits.min_separation_m
     return out, [f"{why}: separation rate {rate:+.3f} -> {new_rate:+.3f} m/s at {dist:.3f} m (limit {limit:.3f} m)"]
@@ -145,11 +152,7 @@ def restore_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[
     rate = float((twists[1, :3] - twists[0, :3]) @ u)
     if rate <= -rate_m_s:
         return twists, []
-    excess = rate + rate_m_s
-    out = twists.copy()
-    share = np.array(movable, dtype=float) / sum(movable)
-    out[0, :3] += share[0] * excess * u
-    out[1, :3] -= share[1] * excess * u
+    out = _less_separation_rate(twists, u, movable, rate + rate_m_s)
     return out, [f"over-stretched: {dist:.3f} m apart (limit {limits.max_separation_m:.3f} m), brought in at "
                  f"{rate_m_s:.3f} m/s"]
 
