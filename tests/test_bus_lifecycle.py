@@ -7,6 +7,7 @@ import signal
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -14,6 +15,7 @@ import zenoh
 from conftest import dlo_process, free_port, stop_process, wait_for_port
 from schemas.keys import alive_key
 from services.bus import BusConfig, run_service
+from services.bus.lifecycle import Service, stop_on_signals
 
 
 def test_config_maps_to_zenoh_settings(tmp_path):
@@ -52,6 +54,56 @@ def test_a_service_that_announces_late_is_not_alive_before(bus, bus_config):
         stop.set()
         t.join(10)
     assert not t.is_alive()
+
+
+class WatchedEvent(threading.Event):
+    """An Event that says when a thread first waits on it."""
+
+    def __init__(self):
+        super().__init__()
+        self.waited_on = threading.Event()
+
+    def wait(self, timeout=None):
+        self.waited_on.set()
+        return super().wait(timeout)
+
+
+def blocked(native_id: int) -> bool:
+    """The thread is asleep in the kernel (state S in /proc)."""
+    stat = Path(f"/proc/self/task/{native_id}/stat").read_text()
+    return stat[stat.rindex(")") + 2] == "S"
+
+
+def test_a_sigterm_caught_by_another_thread_still_stops_the_waiting_main_thread():
+    # The kernel may hand a process's SIGTERM to any of its threads (Zenoh has many); Python then only flags
+    # the main thread. Here a helper thread takes the signal itself once the main thread sleeps in its wait;
+    # the fallback stop after 10 s keeps a failing run from hanging the suite.
+    svc = Service("waiter", bus=None, stop=WatchedEvent())
+    main_id, sent_at = threading.main_thread().native_id, []
+
+    def signal_self():
+        svc.stop.waited_on.wait(10.0)
+        while not blocked(main_id):
+            time.sleep(0.001)
+        sent_at.append(time.monotonic())
+        signal.pthread_kill(threading.get_ident(), signal.SIGTERM)
+        if not svc.stop.wait(10.0):
+            svc.stop.set()
+
+    with stop_on_signals(svc.stop):
+        helper = threading.Thread(target=signal_self)
+        helper.start()
+        assert svc.wait()
+        woke_at = time.monotonic()
+    helper.join()
+    assert woke_at - sent_at[0] < 2.0
+
+
+def test_a_bounded_wait_returns_false_at_its_timeout():
+    svc = Service("waiter", bus=None)
+    t0 = time.monotonic()
+    assert svc.wait(0.5) is False
+    assert 0.5 <= time.monotonic() - t0 < 1.5
 
 
 def sigterm_exit_s(proc: subprocess.Popen) -> float:

@@ -17,6 +17,7 @@ import contextlib
 import logging
 import signal
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
@@ -25,6 +26,9 @@ import zenoh
 from services.bus.config import BusConfig
 from services.bus.typed import Bus
 from services.realtime import Realtime, enter_realtime, leave_realtime
+
+SIGNAL_CHECK_S = 0.2
+"""longest a service's main thread waits before it looks for a signal caught by another thread"""
 
 
 @dataclass
@@ -47,8 +51,18 @@ class Service:
             self.announced = True
 
     def wait(self, timeout_s: float | None = None) -> bool:
-        """Block until asked to stop (or `timeout_s`); True when stopping."""
-        return self.stop.wait(timeout_s)
+        """Block until asked to stop (or `timeout_s`); True when stopping.
+
+        Waits in slices of at most SIGNAL_CHECK_S: a SIGTERM the kernel hands to one of Zenoh's threads only
+        flags the main thread, which runs the handler when it next runs Python, and an untimed wait never
+        does (seen: a recorder still waiting 10 s after its SIGTERM, on a loaded machine)."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            left = SIGNAL_CHECK_S if deadline is None else min(SIGNAL_CHECK_S, deadline - time.monotonic())
+            if self.stop.wait(max(0.0, left)):
+                return True
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
 
 
 def setup_logging(level: int = logging.INFO) -> None:
