@@ -23,10 +23,12 @@ lock:
 	mv $(LOCK).new $(LOCK) && rm -rf .venv-lock
 
 # Every test, the 20 slowest timed (CI runs this), three at a time: most of them wait on processes and the
-# bus rather than compute (worksteal: a worker that runs out takes tests from a busy one); test-fast leaves
-# out the `slow` and `stack` ones while editing.
+# bus rather than compute. loadgroup keeps the tests of one xdist_group on one worker, one after another:
+# the `dlo up --realtime` stacks are such a group (two of them at once want more than two cores at real-time
+# priority and starve every other test's processes: seen, an estimator not ready after 60 s). test-fast
+# leaves out the `slow` and `stack` ones while editing.
 test: setup
-	$(PY) -m pytest -q -n 3 --dist worksteal --durations=20
+	$(PY) -m pytest -q -n 3 --dist loadgroup --durations=20
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not slow and not stack"

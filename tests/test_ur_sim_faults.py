@@ -19,6 +19,9 @@ from services.launcher.supervisor import read_state
 from services.ur_sim.server import send_fault
 from ur_sim_stand_in import random_loopback
 
+# one real-time stack at a time (the Makefile says why)
+pytestmark = pytest.mark.xdist_group("realtime-stack")
+
 STOP_WITHIN_S = 0.3
 
 

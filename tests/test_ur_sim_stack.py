@@ -18,6 +18,9 @@ from conftest import ROOT, free_port
 from ur_sim_stand_in import random_loopback
 from services.ur_sim.server import send_fault
 
+# one real-time stack at a time (the Makefile says why)
+pytestmark = pytest.mark.xdist_group("realtime-stack")
+
 
 def dlo(*args, env, timeout=120) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
