@@ -8,16 +8,18 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.controller.approach import is_bent
+from services.controller.approach import is_bent, loop_free_yaw_errors, planar_pose_velocity
 from services.controller.crossing import Crossing, crossing_targets, side_of_chord, turning_rad
 from services.controller.start_phase import ChordPose, StartPhase, start_velocity
+from services.controller.step import GoalStepper, Sample
 from services.controller.stuck import StuckCheck, stalled, stuck_reason
+from services.controller.validation import ValidGoal
 from services.experiment.config import EvalConfig
 from services.experiment.runner import run_case, run_sequence
 from services.robot_io.goals import GoalsFile, make_goals
 from services.core.kinematics import quat_from_yaw, x_axis
 from services.robot_io.parallel import cached_twin
-from services.core.pose_servo import end_poses_reached, shape_end_poses
+from services.core.pose_servo import PoseServo, end_poses_reached, shape_end_poses
 from services.robot_io.twin.catalogue import resolve_one
 
 SPEC = task_spec("2d")
@@ -62,6 +64,49 @@ def test_start_velocity_unwinds_a_loop_when_told_the_turning():
     assert start_velocity(SPEC, ends, quat_from_yaw(np.zeros(2)), straight, cfg) is None
     r = start_velocity(SPEC, ends, quat_from_yaw(np.zeros(2)), straight, cfg, turning_rad=2 * np.pi)
     assert r is not None and r[5] == pytest.approx(-cfg.max_angular_rad_s) and r[2] == 0.0  # end 1 unwinds
+
+
+def test_loop_free_yaw_errors_put_on_or_take_off_the_turns_the_nearest_headings_miss():
+    both, one = [True, True], [True, False]
+    # headings 0.3 rad short at end 1 and the turning short by as much: the nearest turn does it
+    assert loop_free_yaw_errors(np.zeros(2), np.array([0.0, 0.3]), 0.0, 0.3, both) == pytest.approx([0.0, 0.3])
+    # the headings already match but the object carries a loop (2π more turning than the goal): one end
+    # turns it off (a heading must end at its goal's, so a single turn cannot be halved)
+    e = loop_free_yaw_errors(np.zeros(2), np.zeros(2), 2 * np.pi, 0.0, both)
+    assert e[1] - e[0] == pytest.approx(-2 * np.pi) and np.abs(e).max() == pytest.approx(2 * np.pi)
+    # end 1 fixed (real2d): end 0 takes the whole turn
+    assert loop_free_yaw_errors(np.zeros(2), np.zeros(2), 2 * np.pi, 0.0, one) == pytest.approx([2 * np.pi, 0.0])
+    # end 1 must turn by 4 rad: its nearest turn is 4 - 2π = -2.28 rad, which would wind a loop on
+    assert loop_free_yaw_errors(np.zeros(2), np.array([0.0, 4.0]), 0.0, 4.0, both) == pytest.approx([0.0, 4.0])
+    # two turns lacking: one each
+    assert loop_free_yaw_errors(np.zeros(2), np.zeros(2), 0.0, 4 * np.pi, both) == pytest.approx([-2 * np.pi, 2 * np.pi])
+
+
+def test_planar_pose_velocity_turns_by_the_given_errors_not_the_nearest_heading():
+    ends = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    r = planar_pose_velocity(SPEC, ends, ends, np.array([0.0, 2 * np.pi]), PoseServo())
+    assert r[5] == pytest.approx(PoseServo().max_angular_rad_s) and np.allclose(r[:5], 0.0)
+    # a position error and a turn together are scaled as one into the bounds: straight lines, both arrive together
+    r = planar_pose_velocity(SPEC, ends, ends + [[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]], np.array([0.0, 1.0]), PoseServo())
+    assert r[0] / r[5] == pytest.approx(0.1)
+
+
+def test_the_planar_approach_turns_off_a_loop_whose_end_headings_already_match_the_goal():
+    t = np.linspace(0, 2 * np.pi, 12, endpoint=False)[1:]
+    loop = np.stack([0.05 * np.sin(t), 0.05 * (1 - np.cos(t))], axis=1)
+    looped = np.vstack([[-0.1, 0.0], [-0.05, 0.0], loop, [0.05, 0.0], [0.1, 0.0]])
+    straight = np.stack([np.linspace(-0.1, 0.1, len(looped)), np.zeros(len(looped))], axis=1)
+    ends = np.array([[-0.15, 0.0, 0.0], [0.15, 0.0, 0.0]])
+    cfg = EvalConfig.build("2d", "ours").controller
+    goal = ValidGoal("g", list(range(len(looped))), straight, 0.01, 30.0)
+    stepper = GoalStepper(SPEC, cfg, goal, length_m=0.5)
+    sample = Sample(positions=looped, ends_pos=ends, ends_quat=quat_from_yaw(np.zeros(2)), r_dot_applied=np.zeros(6),
+                    time_s=0.0)
+    r = stepper.command(sample, np.zeros((2 * len(looped), 6)), 0.0)
+    # the headings match the goal's, the loop does not: one end turns at the servo's bound to take it off
+    # (end 1 back or end 0 forward), where the nearest turn would have called the end poses reached
+    assert stepper.stage == "approach"
+    assert max(r[2], -r[5]) == pytest.approx(cfg.approach.servo.max_angular_rad_s) and min(abs(r[2]), abs(r[5])) < 1e-9
 
 
 def test_crossing_targets_stretch_straight_then_turn_both_ends_toward_the_goal_side():

@@ -5,7 +5,13 @@ closes a large distance slowly and can settle in a local minimum on the way. The
 straight to the poses the desired features imply (services/core/pose_servo.shape_end_poses). In 3D
 under gravity that puts the object near the goal's shape; a planar object keeps the side of its chord
 it bulges to while its ends move (it is only brought across by the crossing manoeuvre), so the approach
-follows the crossing, or starts a goal whose object is already bent to the goal's side. Pure functions.
+follows the crossing, or starts a goal whose object is already bent to the goal's side.
+
+In the plane each end's heading is an angle, not a rotation: the shortest turn to the goal's heading can
+wind the object one full turn (a loop) away from the goal's shape, which no later stage sees (the tangents
+at the ends are right, the features are not). The planar approach therefore turns the ends by
+`loop_free_yaw_errors`, which keep the object's total turning (crossing.turning_rad) equal to the goal's.
+Pure functions.
 """
 
 from __future__ import annotations
@@ -14,8 +20,10 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.core.bounds import axis_limits
+from services.core.bounds import axis_limits, bound_velocity
+from services.core.kinematics import task_vector
 from services.core.pose_servo import PoseServo
+from services.controller.start_phase import wrap_angle
 
 
 class Approach(BaseModel):
@@ -24,7 +32,8 @@ class Approach(BaseModel):
     enabled: bool = Field(False, description="planar tasks: approach instead of the start phase once the object is bent "
                                              "to the goal's side (3D recovers this way whether or not)")
     servo: PoseServo = Field(default_factory=PoseServo, description="how the ends are driven")
-    max_s: float = Field(8.0, gt=0, description="the approach ends after this long at the latest, s")
+    max_s: float = Field(8.0, gt=0, description="the approach ends after this long at the latest, s (planar: plus "
+                                                "the time an end takes to turn past a half turn at the servo's bound)")
     done_m: float = Field(0.01, gt=0, description="movable ends within this of their positions, m ...")
     done_rad: float = Field(0.1, gt=0, description="... and of their orientations, rad, end it")
     min_bend: float = Field(0.05, gt=0, description="planar: an object whose features all lie within this × L of its "
@@ -47,3 +56,32 @@ def is_bent(positions: np.ndarray, length_m: float, min_bend: float) -> bool:
     rel = x - x[0]
     off = np.abs(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]) / norm
     return bool(off.max() > min_bend * length_m)
+
+
+def loop_free_yaw_errors(yaw_now_rad: np.ndarray, yaw_goal_rad: np.ndarray, turning_now_rad: float,
+                         turning_goal_rad: float, movable: list[bool]) -> np.ndarray:
+    """How far each end (2,) turns about z toward its goal heading, rad, so that the object's total turning
+    ends at the goal's: each is its nearest turn plus whole turns, and end 1's minus end 0's is the turning
+    the object still lacks. The whole turns go to the movable ends, shared so the larger turn is smallest."""
+    nearest = wrap_angle(np.asarray(yaw_goal_rad, dtype=float) - np.asarray(yaw_now_rad, dtype=float))
+    lack = turning_goal_rad - turning_now_rad
+    turns = int(round((lack - (nearest[1] - nearest[0])) / (2 * np.pi)))
+    if not movable[0]:
+        options = [turns]
+    elif not movable[1]:
+        options = [0]
+    else:
+        options = range(min(0, turns), max(0, turns) + 1)
+    # end 1 turns `a` whole turns further, end 0 (turns − a) back
+    errs = [nearest + 2 * np.pi * np.array([a - turns, a]) for a in options]
+    return min(errs, key=lambda e: float(np.abs(e).max()))
+
+
+def planar_pose_velocity(task: TaskSpec, ends_pos: np.ndarray, goal_pos: np.ndarray, yaw_error_rad: np.ndarray,
+                         servo: PoseServo) -> np.ndarray:
+    """ṙ (n,) of a planar task toward the goal positions and through the given turns about z (2,), rad;
+    scaled as a whole into the servo's bounds, as pose_velocity does."""
+    twists = np.zeros((2, 6))
+    twists[:, :3] = servo.gain_1_s * (np.asarray(goal_pos, float) - np.asarray(ends_pos, float))
+    twists[:, 5] = servo.gain_1_s * np.asarray(yaw_error_rad, dtype=float)
+    return bound_velocity(task_vector(task, twists), axis_limits(task, servo.max_linear_m_s, servo.max_angular_rad_s))

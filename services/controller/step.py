@@ -26,7 +26,7 @@ from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.core.bounds import bound_velocity
 from services.controller.pairing import capture_time_ns
-from services.controller.approach import is_bent
+from services.controller.approach import is_bent, loop_free_yaw_errors, planar_pose_velocity
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
 from services.controller.scoring import target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity
@@ -35,6 +35,7 @@ from services.controller.stuck import stuck_reason
 from services.controller.twist import twist_rate_row, unwrapped_twist_rad, untwist_velocity, wrapped_twist_rad
 from services.controller.validation import ValidGoal, observed_length_m
 from services.core.pose_servo import end_poses_reached, pose_velocity, shape_end_poses
+from services.core.kinematics import yaw_from_quat
 
 _SIDES = {1: "left", -1: "right"}
 
@@ -149,6 +150,8 @@ class GoalStepper:
         self.end_pose_target: tuple[np.ndarray, np.ndarray] | None = None  # of the approach under way
         self.track_times_s: list[float] = []
         self.track_errors_m: list[float] = []
+        self.goal_turning_rad = 0.0  # planar: the total turning of the goal's shape between its end poses, rad
+        self.approach_until_s: float | None = None  # planar: when the approach under way gives up, s
         self.twist_rad: float | None = None  # 3D, TwistLimit on: the object's twist, followed tick by tick
 
     @property
@@ -245,6 +248,9 @@ class GoalStepper:
 
     def _begin_approach(self, sample: Sample, elapsed_s: float, reason: str, stage: str) -> None:
         self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
+        if self.planar:
+            self.goal_turning_rad = turning_rad(*self.end_pose_target, self.goal.desired)
+            self.approach_until_s = None
         self._enter(stage, elapsed_s, reason)
 
     def _plan_manoeuvre(self, stage: str, sample: Sample, elapsed_s: float, reason: str) -> None:
@@ -327,6 +333,8 @@ class GoalStepper:
         if unwinding:  # the roll is the twist's to set: each tick's target keeps the grippers' roll as it is
             self.end_pose_target = shape_end_poses(self.goal.desired, sample.ends_quat)
         pos, quat = self.end_pose_target
+        if self.planar:
+            return self._planar_approach(sample, elapsed_s, pos, quat)
         untwisted = not unwinding or abs(self.twist_rad) <= twist.done_rad
         if ((untwisted and end_poses_reached(self.task, sample.ends_pos, sample.ends_quat, pos, quat, cfg.done_m,
                                              cfg.done_rad))
@@ -338,6 +346,22 @@ class GoalStepper:
             r_dot = bound_velocity(r_dot + untwist_velocity(self.task, sample.ends_quat, self.twist_rad, twist),
                                    cfg.servo_limits(self.task))
         return r_dot
+
+    def _planar_approach(self, sample: Sample, elapsed_s: float, pos: np.ndarray, quat: np.ndarray) -> np.ndarray | None:
+        cfg = self.cfg.approach
+        movable = [bool(axes) for axes in self.task.end_axes]
+        yaw_error = loop_free_yaw_errors(yaw_from_quat(sample.ends_quat), yaw_from_quat(quat),
+                                         turning_rad(sample.ends_pos, sample.ends_quat, sample.positions),
+                                         self.goal_turning_rad, movable)
+        if self.approach_until_s is None:  # a turn past a half turn takes the ends longer than max_s allows for
+            extra_rad = max(0.0, float(np.abs(yaw_error).max()) - np.pi)
+            self.approach_until_s = self.stage_since_s + cfg.max_s + extra_rad / cfg.servo.max_angular_rad_s
+        dist = np.linalg.norm(pos - sample.ends_pos, axis=1)
+        if ((dist[movable].max() < cfg.done_m and np.abs(yaw_error[movable]).max() < cfg.done_rad)
+                or elapsed_s >= self.approach_until_s - 1e-9):
+            self._enter("tracking", elapsed_s)
+            return None
+        return planar_pose_velocity(self.task, sample.ends_pos, pos, yaw_error, cfg.servo)
 
     def _avoid_refused(self, sample: Sample, r_dot: np.ndarray, elapsed_s: float) -> np.ndarray:
         cfg = self.cfg.refusals
