@@ -348,6 +348,8 @@ class GoalStepper:
         return r_dot
 
     def _planar_approach(self, sample: Sample, elapsed_s: float, pos: np.ndarray, quat: np.ndarray) -> np.ndarray | None:
+        """The approach in the plane: the ends turn by loop_free_yaw_errors, so the object's winding ends at the
+        goal's (approach.py says why)."""
         cfg = self.cfg.approach
         movable = [bool(axes) for axes in self.task.end_axes]
         yaw_error = loop_free_yaw_errors(yaw_from_quat(sample.ends_quat), yaw_from_quat(quat),
