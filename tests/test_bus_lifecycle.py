@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from conftest import dlo_process, free_port, stop_process, wait_for_port
+from conftest import dlo_process, free_port, stop_process, wait_for_port, wait_until
 from schemas.keys import alive_key
 from services.bus import BusConfig, run_service
 from services.bus.lifecycle import Service, stop_on_signals
@@ -83,8 +83,7 @@ def test_a_sigterm_caught_by_another_thread_still_stops_the_waiting_main_thread(
 
     def signal_self():
         svc.stop.waited_on.wait(10.0)
-        while not blocked(main_id):
-            time.sleep(0.001)
+        wait_until(lambda: blocked(main_id), 10.0, poll_s=0.001)
         sent_at.append(time.monotonic())
         signal.pthread_kill(threading.get_ident(), signal.SIGTERM)
         if not svc.stop.wait(10.0):

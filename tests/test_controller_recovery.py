@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.controller.approach import is_bent, loop_free_yaw_errors, planar_pose_velocity
+from services.controller.approach import is_bent, loop_free_yaw_errors
 from services.controller.crossing import Crossing, crossing_targets, side_of_chord, turning_rad
 from services.controller.start_phase import ChordPose, StartPhase, start_velocity
 from services.controller.step import GoalStepper, Sample
@@ -19,7 +19,7 @@ from services.experiment.runner import run_case, run_sequence
 from services.robot_io.goals import GoalsFile, make_goals
 from services.core.kinematics import quat_from_yaw, x_axis
 from services.robot_io.parallel import cached_twin
-from services.core.pose_servo import PoseServo, end_poses_reached, shape_end_poses
+from services.core.pose_servo import PoseServo, end_poses_reached, servo_velocity, shape_end_poses
 from services.robot_io.twin.catalogue import resolve_one
 
 SPEC = task_spec("2d")
@@ -82,12 +82,18 @@ def test_loop_free_yaw_errors_put_on_or_take_off_the_turns_the_nearest_headings_
     assert loop_free_yaw_errors(np.zeros(2), np.zeros(2), 0.0, 4 * np.pi, both) == pytest.approx([-2 * np.pi, 2 * np.pi])
 
 
-def test_planar_pose_velocity_turns_by_the_given_errors_not_the_nearest_heading():
-    ends = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
-    r = planar_pose_velocity(SPEC, ends, ends, np.array([0.0, 2 * np.pi]), PoseServo())
+def turn_about_z(yaw_rad) -> np.ndarray:
+    turn = np.zeros((2, 3))
+    turn[:, 2] = yaw_rad
+    return turn
+
+
+def test_servo_velocity_turns_by_the_given_errors_not_the_nearest_heading():
+    no_move = np.zeros((2, 3))
+    r = servo_velocity(SPEC, no_move, turn_about_z([0.0, 2 * np.pi]), PoseServo())
     assert r[5] == pytest.approx(PoseServo().max_angular_rad_s) and np.allclose(r[:5], 0.0)
     # a position error and a turn together are scaled as one into the bounds: straight lines, both arrive together
-    r = planar_pose_velocity(SPEC, ends, ends + [[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]], np.array([0.0, 1.0]), PoseServo())
+    r = servo_velocity(SPEC, [[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]], turn_about_z([0.0, 1.0]), PoseServo())
     assert r[0] / r[5] == pytest.approx(0.1)
 
 

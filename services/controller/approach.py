@@ -20,8 +20,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.core.bounds import axis_limits, bound_velocity
-from services.core.kinematics import task_vector
+from services.core.bounds import axis_limits
 from services.core.pose_servo import PoseServo
 from services.controller.start_phase import wrap_angle
 
@@ -76,12 +75,3 @@ def loop_free_yaw_errors(yaw_now_rad: np.ndarray, yaw_goal_rad: np.ndarray, turn
     errs = [nearest + 2 * np.pi * np.array([a - turns, a]) for a in options]
     return min(errs, key=lambda e: float(np.abs(e).max()))
 
-
-def planar_pose_velocity(task: TaskSpec, ends_pos: np.ndarray, goal_pos: np.ndarray, yaw_error_rad: np.ndarray,
-                         servo: PoseServo) -> np.ndarray:
-    """ṙ (n,) of a planar task toward the goal positions and through the given turns about z (2,), rad;
-    scaled as a whole into the servo's bounds, as pose_velocity does."""
-    twists = np.zeros((2, 6))
-    twists[:, :3] = servo.gain_1_s * (np.asarray(goal_pos, float) - np.asarray(ends_pos, float))
-    twists[:, 5] = servo.gain_1_s * np.asarray(yaw_error_rad, dtype=float)
-    return bound_velocity(task_vector(task, twists), axis_limits(task, servo.max_linear_m_s, servo.max_angular_rad_s))

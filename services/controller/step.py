@@ -26,7 +26,7 @@ from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.core.bounds import bound_velocity
 from services.controller.pairing import capture_time_ns
-from services.controller.approach import is_bent, loop_free_yaw_errors, planar_pose_velocity
+from services.controller.approach import is_bent, loop_free_yaw_errors
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
 from services.controller.scoring import target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity
@@ -34,7 +34,7 @@ from services.controller.limits_in_law import separation_rate_row, within_limits
 from services.controller.stuck import stuck_reason
 from services.controller.twist import twist_rate_row, unwrapped_twist_rad, untwist_velocity, wrapped_twist_rad
 from services.controller.validation import ValidGoal, observed_length_m
-from services.core.pose_servo import end_poses_reached, pose_velocity, shape_end_poses
+from services.core.pose_servo import end_poses_reached, pose_velocity, servo_velocity, shape_end_poses
 from services.core.kinematics import yaw_from_quat
 
 _SIDES = {1: "left", -1: "right"}
@@ -363,7 +363,9 @@ class GoalStepper:
                 or elapsed_s >= self.approach_until_s - 1e-9):
             self._enter("tracking", elapsed_s)
             return None
-        return planar_pose_velocity(self.task, sample.ends_pos, pos, yaw_error, cfg.servo)
+        turn = np.zeros((2, 3))
+        turn[:, 2] = yaw_error
+        return servo_velocity(self.task, pos - sample.ends_pos, turn, cfg.servo)
 
     def _avoid_refused(self, sample: Sample, r_dot: np.ndarray, elapsed_s: float) -> np.ndarray:
         cfg = self.cfg.refusals

@@ -26,16 +26,23 @@ class PoseServo(BaseModel):
     max_angular_rad_s: float = Field(0.5, gt=0, description="bound on every angular axis, rad/s")
 
 
-def pose_velocity(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, goal_pos: np.ndarray,
-                  goal_quat: np.ndarray, cfg: PoseServo) -> np.ndarray:
-    """ṙ (n,) toward the given end poses: gain × (position error, rotation vector of the orientation
-    error), world frame, scaled as a whole into the per-axis bounds (so the ends move in straight lines)."""
+def servo_velocity(task: TaskSpec, position_error_m: np.ndarray, rotation_error_rad: np.ndarray,
+                   cfg: PoseServo) -> np.ndarray:
+    """ṙ (n,) = gain × (position errors (2, 3), rotation vectors (2, 3) still to turn through), world frame,
+    scaled as a whole into the per-axis bounds (so the ends move in straight lines)."""
     twists = np.zeros((2, 6))
-    twists[:, :3] = cfg.gain_1_s * (np.asarray(goal_pos, float) - np.asarray(ends_pos, float))
-    err = quat_multiply(np.asarray(goal_quat, float), quat_conjugate(np.asarray(ends_quat, float)))
-    twists[:, 3:] = cfg.gain_1_s * rotvec_from_quat(err)
+    twists[:, :3] = cfg.gain_1_s * np.asarray(position_error_m, float)
+    twists[:, 3:] = cfg.gain_1_s * np.asarray(rotation_error_rad, float)
     r_dot = task_vector(task, twists)
     return bound_velocity(r_dot, axis_limits(task, cfg.max_linear_m_s, cfg.max_angular_rad_s))
+
+
+def pose_velocity(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, goal_pos: np.ndarray,
+                  goal_quat: np.ndarray, cfg: PoseServo) -> np.ndarray:
+    """ṙ (n,) toward the given end poses: servo_velocity on the position errors and the rotation vectors of
+    the orientation errors (each the shortest rotation)."""
+    err = quat_multiply(np.asarray(goal_quat, float), quat_conjugate(np.asarray(ends_quat, float)))
+    return servo_velocity(task, np.asarray(goal_pos, float) - np.asarray(ends_pos, float), rotvec_from_quat(err), cfg)
 
 
 def end_poses_reached(task: TaskSpec, ends_pos: np.ndarray, ends_quat: np.ndarray, goal_pos: np.ndarray,
