@@ -102,3 +102,20 @@ def test_a_refusal_is_judged_against_the_command_the_step_applied_not_the_last_o
     # the next step applied `first` and came back zero: that one was refused
     st.command(sample(2, straight, np.zeros(6), commanded=first), J, 0.2)
     assert st.refusals == 1
+
+
+def test_in_law_eq_13_is_solved_again_without_a_blocked_direction_instead_of_losing_its_share():
+    goal = ValidGoal("g", list(range(8)), goal_arc(), 0.05, 30.0)
+    here = sample(0, goal_arc() - 0.01)
+    J = np.tile(np.array([[1.0, 0, 0, 1.0, 0, 0], [0, 1.0, 0, 0, 0, 0]]), (8, 1))  # x from both ends, y from end 0
+    free = GoalStepper(SPEC, ControllerConfig(task="2d"), goal, m=8).command(here, J, 0.0)
+    moved = {}
+    for in_law in (False, True):
+        cfg = ControllerConfig(task="2d", refusals={"enabled": True, "back_off": 0.0, "in_law": in_law})
+        st = GoalStepper(SPEC, cfg, goal, m=8)
+        st.blocked = [(np.eye(6)[0], 10.0)]          # end 0's x was refused
+        r = st.command(here, J, 0.0)
+        assert r[0] == pytest.approx(0.0, abs=1e-12)
+        moved[in_law] = J @ r
+    assert np.allclose(moved[False][0::2], 0.5 * (J @ free)[0::2])   # only end 1's half of the x motion is left
+    assert np.allclose(moved[True], J @ free)                         # end 1 takes the whole of it

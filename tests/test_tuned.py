@@ -36,6 +36,7 @@ def test_eval_defaults_are_the_reported_settings_of_the_task(task, planar):
     assert ours.controller.twist.enabled is spatial and ours.controller.stretch.enabled is spatial
     assert (ours.controller.approach.first_above_m is not None) is spatial
     assert (ours.controller.stuck.min_time_left_s > 0) is spatial
+    assert ours.controller.refusals.in_law is spatial
     offline = EvalConfig.build(task, "ours-offline", controller={"law": {"alpha": 0.5}})
     assert not offline.online.enabled and not offline.controller.online
     assert offline.controller.law.alpha == 0.5 and offline.controller.law.pinv_damping == ours.controller.law.pinv_damping

@@ -47,6 +47,9 @@ class Refusals(BaseModel):
     enabled: bool = Field(False, description="block refused directions for a while (off: repeat eq. 13 as it comes)")
     block_s: float = Field(2.0, gt=0, description="how long a refused direction stays blocked, s")
     back_off: float = Field(0.2, ge=0, le=1, description="share of |ṙ| spent moving away from a blocked direction")
+    in_law: bool = Field(False, description="eq. 13 is solved again without the blocked directions, as at the "
+                                            "object's other limits (limits_in_law.py), rather than losing its "
+                                            "component along them")
 
 
 class ControllerConfig(BaseModel):

@@ -9,7 +9,9 @@
 A step the robot refused (it applied zero velocity for a non-zero command: the twin undoes a step that
 would bend a joint or tear an end off past its limit) blocks the refused direction for a while: eq. 13's
 ṙ loses its component along it and backs off a little, so the loop slides along the limit instead of
-repeating the refused command forever (the state did not change, so eq. 13 would).
+repeating the refused command forever (the state did not change, so eq. 13 would). With `refusals.in_law`,
+eq. 13 is solved again without the blocked directions (as at the object's other limits), so the other
+degrees of freedom take over what the blocked one would have done.
 
 No I/O: the service reads messages into a `Sample` and queries the estimator on the bus; the harness
 builds the Sample from the twin and calls the estimator in process.
@@ -180,6 +182,7 @@ class GoalStepper:
             self.twist_rad = wrapped if self.twist_rad is None else unwrapped_twist_rad(self.twist_rad, wrapped)
         if not self.stage:  # the first tick
             self._begin(sample, elapsed_s)
+        self._note_refusal(sample, elapsed_s)
         r_dot = None
         if self.stage == "crossing":
             r_dot = self._manoeuvre(sample, elapsed_s)
@@ -191,7 +194,8 @@ class GoalStepper:
             r_dot = self._start(sample, elapsed_s)
         if r_dot is None:
             r_dot = self._track(sample, jacobian, elapsed_s)
-        r_dot = self._avoid_refused(sample, r_dot, elapsed_s)
+        if self.cfg.refusals.enabled:
+            r_dot = avoid_blocked(r_dot, [d for d, _ in self.blocked], self.bounds, self.cfg.refusals.back_off)
         self.last_command = r_dot
         return r_dot
 
@@ -304,7 +308,10 @@ class GoalStepper:
                 r_dot = self._recover(sample, elapsed_s)
                 if r_dot is not None:
                     return r_dot
-        return within_limits(lambda J: self.cfg.law.command(self.task, J, delta), jacobian, self._limits_at_bound(sample))
+        limits = self._limits_at_bound(sample)
+        if self.cfg.refusals.in_law:  # a blocked unit direction d (of ṙ/bounds) is the row d/bounds of ṙ
+            limits += [(d / self.bounds, 1.0) for d, _ in self.blocked]
+        return within_limits(lambda J: self.cfg.law.command(self.task, J, delta), jacobian, limits)
 
     def _limits_at_bound(self, sample: Sample) -> list[tuple[np.ndarray, float]]:
         """The object's limits eq. 13 must not push past this tick (services/controller/limits_in_law.py)."""
@@ -367,17 +374,17 @@ class GoalStepper:
         turn[:, 2] = yaw_error
         return servo_velocity(self.task, pos - sample.ends_pos, turn, cfg.servo)
 
-    def _avoid_refused(self, sample: Sample, r_dot: np.ndarray, elapsed_s: float) -> np.ndarray:
+    def _note_refusal(self, sample: Sample, elapsed_s: float) -> None:
+        """A step the robot refused blocks its direction for a while (before the tick's stage decides)."""
         cfg = self.cfg.refusals
         if not cfg.enabled:
-            return r_dot
+            return
         commanded = sample.commanded if sample.commanded is not None else self.last_command
         if refused(commanded, sample.r_dot_applied):
             self.refusals += 1
             d = commanded / self.bounds
             self.blocked = (self.blocked + [(d / np.linalg.norm(d), elapsed_s + cfg.block_s)])[-(self.task.n - 1):]
         self.blocked = [(d, until) for d, until in self.blocked if until > elapsed_s + 1e-9]
-        return avoid_blocked(r_dot, [d for d, _ in self.blocked], self.bounds, cfg.back_off)
 
     def accept(self, sample: Sample) -> None:
         self.prev = sample
