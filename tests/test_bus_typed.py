@@ -125,3 +125,14 @@ def test_wait_alive_sees_a_token_and_its_absence(bus, other):
     token = other.liveliness_token("someone")
     assert bus.wait_alive("someone", 5.0)
     token.undeclare()
+
+
+def test_first_copies_hands_on_each_sample_number_of_a_publisher_once():
+    from services.bus.typed import FirstCopies
+
+    copies = FirstCopies(window=10)
+    assert [copies.first("a", n) for n in (5, 6, 5, 3, 6)] == [True, True, False, True, False]
+    assert copies.first("b", 5)                        # another publisher's numbers are its own
+    assert [copies.first("a", n) for n in range(7, 40)] == [True] * 33
+    assert not copies.first("a", 7)                    # forgotten, but older than the window: still refused
+    assert copies.first("a", 30) is False and copies.first("a", 40)

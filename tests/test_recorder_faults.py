@@ -56,14 +56,9 @@ def publish(pub, seqs, period_s: float = 0.02) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="known gap: the restarted recorder sometimes gets none or only part of the "
-                                       "publisher's history (seen: only seq 40-49 of 50, plain and secure); see the "
-                                       "README's faults")
 def test_a_recorder_killed_and_restarted_records_every_message(recorded_bus, tmp_path):
-    """Every message published once the new recorder is up, and the publisher's history before it, as one run of
-    sample numbers up to the last, on a plain and on a secure bus. The whole history (seq 0 on) is the aim; in
-    about one run in ten the history misses its oldest samples (seen: seq 0-16 of 50; the README's known gap),
-    so the start is not asserted."""
+    """Every message published once the new recorder is up, and the publisher's whole history before it (the
+    killed recorder's unflushed second among it), on a plain and on a secure bus: seq 0 to 49, no gap record."""
     router, extra, bus = recorded_bus
     out = tmp_path / "rec"
     first = start_recorder(router, out, *extra)
@@ -86,9 +81,8 @@ def test_a_recorder_killed_and_restarted_records_every_message(recorded_bus, tmp
     finally:
         stop_process(first)
     seqs = {m["seq"] for m in recorded(out, ROBOT_STATE.on())}
-    assert seqs and seqs == set(range(min(seqs), 50)) and min(seqs) < 40, f"missing {sorted(set(range(50)) - seqs)}"
-    if min(seqs) == 0:  # the whole history (the usual run): nothing was lost, so no gap is recorded either
-        assert recorded(out, GAP_PREFIX + ROBOT_STATE.on()) == []
+    assert seqs == set(range(50)), f"missing {sorted(set(range(50)) - seqs)}"
+    assert recorded(out, GAP_PREFIX + ROBOT_STATE.on()) == []
 
 
 @pytest.mark.slow

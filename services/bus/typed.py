@@ -71,6 +71,39 @@ def _key_str(key: Key | str, rig: str) -> str:
     return key.on(rig) if isinstance(key, Key) else key
 
 
+class FirstCopies:
+    """Which sample numbers of each publisher were handed on already (the newest `window` of them)."""
+
+    def __init__(self, window: int):
+        self.window = window
+        self._seen: dict[str, tuple[int, set[int]]] = {}  # source: (its newest number, the numbers seen)
+        self._lock = threading.Lock()  # the subscriber's and the queries' callbacks run on Zenoh's threads
+
+    def first(self, source: str, sn: int) -> bool:
+        """True the first time (`source`, `sn`) comes; False for a copy (or one older than the window)."""
+        with self._lock:
+            newest, seen = self._seen.get(source, (sn, set()))
+            if sn in seen or sn <= newest - self.window:
+                return False
+            seen.add(sn)
+            newest = max(newest, sn)
+            if len(seen) > 2 * self.window:
+                seen = {n for n in seen if n > newest - self.window}
+            self._seen[source] = (newest, seen)
+            return True
+
+
+class HistorySubscription:
+    """Bus.subscribe_history's advanced subscriber and the detector that asks each publisher for its history."""
+
+    def __init__(self, subscriber, detector):
+        self._subscriber, self._detector = subscriber, detector
+
+    def undeclare(self) -> None:
+        self._detector.undeclare()
+        self._subscriber.undeclare()
+
+
 class TypedPublisher(Generic[M]):
     def __init__(self, session: zenoh.Session, key: str, model: type[M], block: bool, history_samples: int,
                  priority: zenoh.Priority = zenoh.Priority.DEFAULT):
@@ -189,7 +222,12 @@ class Bus:
         when a publisher appears, and after a gap (a bus outage, a congested link), each publisher's in order.
         `on_miss` gets the count of samples given up on (it may come before or after the next sample)."""
 
+        copies = FirstCopies(2 * self.history_samples)
+
         def handler(sample: zenoh.Sample) -> None:
+            info = sample.source_info
+            if info is not None and info.source_sn is not None and not copies.first(str(info.source_id), info.source_sn):
+                return
             try:
                 on_sample(sample)
             except Exception:  # a callback must never take the subscriber down
@@ -201,12 +239,30 @@ class Bus:
             except Exception:  # a callback must never take the subscriber down
                 log.exception("miss handler for %s failed", miss.source)
 
+        subscribed = zenoh.KeyExpr(self.key(key))
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            if reply.ok is not None and subscribed.intersects(reply.ok.key_expr):
+                handler(reply.ok)
+
+        def on_publisher(token: zenoh.Sample) -> None:
+            if token.kind == zenoh.SampleKind.PUT:  # its cache queryable answers, with the samples' own keys
+                self.session.get(str(token.key_expr), on_reply, target=zenoh.QueryTarget.ALL,
+                                 consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
+
         sub = declare_advanced_subscriber(self.session, self.key(key), handler,
                                           history=HistoryConfig(detect_late_publishers=True),
                                           recovery=RecoveryConfig(heartbeat=True), subscriber_detection=True)
         sub.sample_miss_listener(miss_handler)
-        self._declared.append(sub)
-        return sub
+        # Zenoh 1.x delivers a live sample of a publisher it found late (its query of that publisher's history
+        # still under way) at once, and then drops the history older than it: a restarted recorder lost its
+        # predecessor's unflushed samples that way in about one start in ten. So each publisher found is also
+        # asked for its history here, and what arrives both ways is handed on once.
+        detector = self.session.liveliness().declare_subscriber(f"{self.key(key)}/@adv/pub/**", on_publisher,
+                                                                 history=True)
+        subscription = HistorySubscription(sub, detector)
+        self._declared.append(subscription)
+        return subscription
 
     def latest(self, key: Key | str, *, model: type[M] | None = None,
                on_invalid: Callable[[Invalid], None] = _log_invalid,
