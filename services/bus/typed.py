@@ -94,14 +94,28 @@ class FirstCopies:
 
 
 class HistorySubscription:
-    """Bus.subscribe_history's advanced subscriber and the detector that asks each publisher for its history."""
+    """Bus.subscribe_history's advanced subscriber, and the asking of each publisher found for its history."""
 
-    def __init__(self, subscriber, detector):
-        self._subscriber, self._detector = subscriber, detector
+    def __init__(self, session: zenoh.Session, on_reply: Callable[[zenoh.Reply], None]):
+        self.session, self.on_reply = session, on_reply
+        self.subscriber = self.detector = None
+        self._asking = threading.Lock()  # undeclare waits for a query being sent: the session may close next
+        self._closed = False
+
+    def ask(self, token: zenoh.Sample) -> None:
+        """A publisher's detection token appeared: query its cache (it answers with the samples' own keys)."""
+        if token.kind != zenoh.SampleKind.PUT:
+            return
+        with self._asking:
+            if not self._closed:
+                self.session.get(str(token.key_expr), self.on_reply, target=zenoh.QueryTarget.ALL,
+                                 consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
 
     def undeclare(self) -> None:
-        self._detector.undeclare()
-        self._subscriber.undeclare()
+        with self._asking:
+            self._closed = True
+        self.detector.undeclare()
+        self.subscriber.undeclare()
 
 
 class TypedPublisher(Generic[M]):
@@ -245,11 +259,7 @@ class Bus:
             if reply.ok is not None and subscribed.intersects(reply.ok.key_expr):
                 handler(reply.ok)
 
-        def on_publisher(token: zenoh.Sample) -> None:
-            if token.kind == zenoh.SampleKind.PUT:  # its cache queryable answers, with the samples' own keys
-                self.session.get(str(token.key_expr), on_reply, target=zenoh.QueryTarget.ALL,
-                                 consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
-
+        subscription = HistorySubscription(self.session, on_reply)
         sub = declare_advanced_subscriber(self.session, self.key(key), handler,
                                           history=HistoryConfig(detect_late_publishers=True),
                                           recovery=RecoveryConfig(heartbeat=True), subscriber_detection=True)
@@ -258,9 +268,9 @@ class Bus:
         # still under way) at once, and then drops the history older than it: a restarted recorder lost its
         # predecessor's unflushed samples that way in about one start in ten. So each publisher found is also
         # asked for its history here, and what arrives both ways is handed on once.
-        detector = self.session.liveliness().declare_subscriber(f"{self.key(key)}/@adv/pub/**", on_publisher,
-                                                                 history=True)
-        subscription = HistorySubscription(sub, detector)
+        subscription.subscriber = sub
+        subscription.detector = self.session.liveliness().declare_subscriber(f"{self.key(key)}/@adv/pub/**",
+                                                                              subscription.ask, history=True)
         self._declared.append(subscription)
         return subscription
 
