@@ -59,6 +59,9 @@ ROBOT_FAULT = Key("robot/fault", m.RobotFault, "robot_io latched a fault (stoppe
                   writers=("robot_io",))
 ROBOT_CLEAR = Key("robot/clear", m.ClearFault, "queryable: operator clears a latched fault, RobotFault back",
                   reply=m.RobotFault, writers=("robot_io",), askers=("operator",))
+ROBOT_UNLOCK = Key("robot/unlock", m.UnlockProtectiveStop, "queryable: the safety role unlocks a UR protective stop "
+                   "(not within 5 s of it), then clears; RobotFault back", reply=m.RobotFault, writers=("robot_io",),
+                   askers=("safety",))
 ROBOT_HOME = Key("robot/home", m.RobotRequest, "operator: drive the ends to the rig's home pose at bounded speed",
                  writers=("operator",))
 ROBOT_RESET = Key("robot/reset", m.RobotRequest, "operator: put the twin's object back to its straight start (a real rig refuses)",
@@ -70,14 +73,15 @@ ALIVE = "alive"
 """Liveliness tokens: dlo/<rig>/alive/<service> exists while the service runs (only the service holds it)."""
 SERVICES = ("controller", "robot_io", "estimator", "vision", "recorder")
 """The long-running services: each puts its own health and holds its own liveliness token."""
-CLIENTS = ("operator", "viewer", "supervisor")
+CLIENTS = ("operator", "viewer", "supervisor", "safety")
 """The other roles: the operator acts on goals and the robot, the viewer only reads, the supervisor (of `dlo up`)
-reports the outcome of a goal a service's exit ended."""
+reports the outcome of a goal a service's exit ended, and safety (whoever may release an arm's protective stop
+from afar) unlocks a protective stop."""
 
 ALL_KEYS: tuple[Key, ...] = (
     FEATURES_TWIN, FEATURES_VISION, ROBOT_STATE, ROBOT_COMMAND, GOAL, GOAL_CANCEL, GOAL_RESPONSE, GOAL_OUTCOME,
     CONTROLLER_STATUS, JACOBIAN, JACOBIAN_REQUEST_LOG, JACOBIAN_REPLY_LOG, CAMERA_FRAME, HEALTH,
-    ROBOT_FAULT, ROBOT_CLEAR, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE,
+    ROBOT_FAULT, ROBOT_CLEAR, ROBOT_UNLOCK, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE,
 )
 
 

@@ -315,7 +315,14 @@ class ClearFault(Message):
 
     kind: Literal["dlo.ClearFault/v1"] = "dlo.ClearFault/v1"
     operator: str = Field("", max_length=100, description="who clears, for the record")
-    unlock_protective_stop: bool = Field(False, description="UR: also unlock a protective stop through the dashboard server")
+
+
+class UnlockProtectiveStop(Message):
+    """Someone with the right to (the `safety` role) unlocks a UR protective stop through the dashboard server,
+    then clears (`dlo robot unlock`); never within UR's 5 s of the stop."""
+
+    kind: Literal["dlo.UnlockProtectiveStop/v1"] = "dlo.UnlockProtectiveStop/v1"
+    operator: str = Field(min_length=1, max_length=100, description="who unlocks, for the record")
 
 
 class RobotRequest(Message):
@@ -365,5 +372,5 @@ class RecordingGap(Message):
 ALL_MESSAGES: tuple[type[Message], ...] = (
     FeaturePositions, EndEffectorState, VelocityCommand, GoalShape, GoalCancel, GoalResponse, GoalOutcome,
     Transition, JacobianRequest, JacobianReply, ControllerStatus, CameraFrame, ServiceHealth, InvalidMessage,
-    RobotFault, ClearFault, RobotRequest, RobotResponse, RecordingGap,
+    RobotFault, ClearFault, UnlockProtectiveStop, RobotRequest, RobotResponse, RecordingGap,
 )

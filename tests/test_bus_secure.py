@@ -17,7 +17,8 @@ import zenoh
 import ur5_fake
 from conftest import ROOT, dlo_process, stop_process, wait_until
 from schemas import keys
-from schemas.messages import EndEffectorState, GoalResponse, GoalShape, RobotFault, RobotRequest, VelocityCommand
+from schemas.messages import (EndEffectorState, GoalResponse, GoalShape, RobotFault, RobotRequest, UnlockProtectiveStop,
+                             VelocityCommand)
 from schemas.tasks import task_spec
 from secure_bus import flush, fresh_credentials, open_raw, secure_router
 from services.bus import Bus, BusConfig
@@ -281,6 +282,16 @@ class Driver:
                                                        r_dot=[0.01, 0.0, 0.0]).to_json_bytes())
 
 
+def viewer_and_robot_io(es: contextlib.ExitStack, sec, rig: str):
+    """A viewer's Bus on `rig` and a UR5 robot_io on a fake arm there, up: (bus, arm, robot)."""
+    viewer = es.enter_context(zenoh.open(BusConfig.from_file(sec.file("viewer"), rig=rig).zenoh_config()))
+    bus = Bus(viewer, rig)
+    es.callback(bus.undeclare_all)
+    arm, robot = es.enter_context(ur5_robot_io(sec, rig))
+    assert bus.wait_alive("robot_io", 30)
+    return bus, arm, robot
+
+
 def moving_speedl(arm, since: int = 0) -> int:
     return sum(any(v != 0 for v in args[0]) for args in arm.args("speedL")[since:])
 
@@ -290,13 +301,9 @@ def test_only_the_operator_clears_a_fault_and_clearing_does_not_resume_the_goal(
     sec, _ = stack
     rig = "ur"
     with contextlib.ExitStack() as es:
-        viewer = es.enter_context(zenoh.open(BusConfig.from_file(sec.file("viewer"), rig=rig).zenoh_config()))
-        bus = Bus(viewer, rig)
-        es.callback(bus.undeclare_all)
+        bus, arm, robot = viewer_and_robot_io(es, sec, rig)
         health = []
         bus.subscribe(keys.HEALTH, health.append)
-        arm, robot = es.enter_context(ur5_robot_io(sec, rig))
-        assert bus.wait_alive("robot_io", 30)
         driver = Driver(es.enter_context(open_raw(sec.config("controller"))), rig)
         driver.goal_id = "g1"
         driver.thread.start()
@@ -318,6 +325,29 @@ def test_only_the_operator_clears_a_fault_and_clearing_does_not_resume_the_goal(
         assert moving_speedl(arm, after_fault) == 0  # the interrupted goal does not move again
         driver.goal_id = "g2"
         assert wait_until(lambda: moving_speedl(arm, after_fault) > 0, 5)  # a new goal does
+
+
+@pytest.mark.stack
+def test_only_the_safety_role_unlocks_a_protective_stop_and_who_asked_is_recorded(stack):
+    sec, _ = stack
+    rig = "ul"
+    with contextlib.ExitStack() as es:
+        bus, arm, robot = viewer_and_robot_io(es, sec, rig)
+        faults = []
+        bus.subscribe(keys.ROBOT_FAULT, faults.append)
+        arm.protective_stop()
+        assert wait_until(lambda: "protective stop" in robot.fault, 5)
+        request = UnlockProtectiveStop(operator="alice").to_json_bytes()
+        for role in sorted(set(ROLES) - {"safety"}):
+            with open_raw(sec.config(role)) as intruder:
+                replies = list(intruder.get(f"dlo/{rig}/robot/unlock", payload=request, timeout=1.0))
+            assert replies == [], role
+        with open_raw(sec.config("safety")) as safety:
+            replies = list(safety.get(f"dlo/{rig}/robot/unlock", payload=request, timeout=10.0))
+        reply = RobotFault.model_validate_json(replies[0].ok.payload.to_bytes())
+        assert "5 s after the stop" in reply.detail and robot.fault     # too soon: refused, still latched
+        assert "dashboard.unlockProtectiveStop" not in arm.names()
+        assert wait_until(lambda: any("unlock requested by alice" in f.detail for f in faults), 5)
 
 
 @pytest.mark.stack

@@ -208,21 +208,42 @@ def test_protective_stop_mid_motion_latches_until_cleared(rigs):
     assert arm.count("speedL") == moves + 1
 
 
-def test_clear_can_unlock_a_protective_stop_through_the_dashboard(rigs):
+def _five_seconds_ago(robot) -> None:
+    """As if each arm's protective stop had been seen 5 s earlier than it was (UR's rule on unlocking)."""
+    for arm in robot._arms:
+        arm.protective_stop_mono_s -= robot.config.unlock_after_s
+
+
+def test_an_unlock_is_refused_within_five_seconds_of_the_stop_then_unlocks_and_clears(rigs):
     robot, (arm,) = rigs()
     arm.protective_stop()
     assert wait_until(lambda: robot.fault != "")
-    ok, why = robot.clear_fault(unlock_protective_stop=True)
+    ok, why = robot.unlock_protective_stop("alice")
+    assert not ok and "again in" in why and "5 s after the stop" in why
+    assert "dashboard.unlockProtectiveStop" not in arm.names() and "protective stop" in robot.fault
+    _five_seconds_ago(robot)
+    ok, why = robot.unlock_protective_stop("alice")
     assert ok, why
-    assert "dashboard.unlockProtectiveStop" in arm.names() and "unlocked" in why
+    assert "dashboard.unlockProtectiveStop" in arm.names() and "unlocked by alice" in why and robot.fault == ""
+
+
+def test_the_operators_clear_never_unlocks_a_protective_stop(rigs):
+    robot, (arm,) = rigs()
+    arm.protective_stop()
+    assert wait_until(lambda: robot.fault != "")
+    _five_seconds_ago(robot)
+    ok, why = robot.clear_fault()
+    assert not ok and "dlo robot unlock" in why and "dashboard.unlockProtectiveStop" not in arm.names()
 
 
 def test_emergency_stop_cannot_be_cleared_from_software(rigs):
     robot, (arm,) = rigs()
     arm.emergency_stopped, arm.safety_mode = True, 7
     assert wait_until(lambda: "emergency stop" in robot.fault)
-    ok, why = robot.clear_fault(unlock_protective_stop=True)
+    ok, why = robot.clear_fault()
     assert not ok and "release the button" in why and robot.fault
+    ok, why = robot.unlock_protective_stop("alice")
+    assert not ok and "no arm is protective-stopped" in why and robot.fault
 
 
 def _stopped_then_script_stopped(arm) -> bool:
@@ -338,5 +359,6 @@ def test_a_failing_unlock_keeps_the_fault_and_says_why(rigs, monkeypatch):
         raise RuntimeError("Timeout connecting to UR dashboard server.")
 
     monkeypatch.setattr(ur5_fake.FakeDashboard, "connect", unreachable)
-    ok, why = robot.clear_fault(unlock_protective_stop=True)
+    _five_seconds_ago(robot)
+    ok, why = robot.unlock_protective_stop("alice")
     assert not ok and "dashboard" in why and "protective stop" in robot.fault

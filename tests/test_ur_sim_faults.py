@@ -96,8 +96,11 @@ class Stack:
                                 stderr=subprocess.STDOUT, env={**os.environ, **self.env})
         return proc, proc.stdout.readline()
 
-    def clear(self, *args: str) -> subprocess.CompletedProcess:
-        return dlo("robot", "clear", *args, env=self.env)
+    def clear(self) -> subprocess.CompletedProcess:
+        return dlo("robot", "clear", env=self.env)
+
+    def unlock(self) -> subprocess.CompletedProcess:
+        return dlo("robot", "unlock", "--operator", "tester", env=self.env)
 
     def assert_new_goal_reached(self) -> None:
         home = dlo("robot", "home", env=self.env)
@@ -121,9 +124,11 @@ def stack(tmp_path_factory, goals):
 
 def test_a_protective_stop_mid_goal(stack):
     stack.fault_mid_goal(("protective-stop", "collision"), "protective stop")
-    assert stack.clear().returncode == 1 and stack.status()["safety_mode"] == "PROTECTIVE_STOP"  # no unlock asked
-    # the dashboard refuses an unlock within 5 s of the stop (tests/test_ur_sim_rtde.py); after it, it unlocks
-    assert wait_until(lambda: stack.clear("--unlock").returncode == 0, 20.0, poll_s=1.0)
+    assert stack.clear().returncode == 1 and stack.status()["safety_mode"] == "PROTECTIVE_STOP"  # a clear never unlocks
+    early = stack.unlock()  # within UR's 5 s of the stop: robot_io refuses before the dashboard is asked
+    assert early.returncode == 1 and "5 s after the stop" in early.stderr, early.stdout + early.stderr
+    assert stack.status()["safety_mode"] == "PROTECTIVE_STOP"
+    assert wait_until(lambda: stack.unlock().returncode == 0, 20.0, poll_s=1.0)
     assert stack.status()["safety_mode"] == "NORMAL" and stack.status()["program_running"]
     stack.assert_new_goal_reached()
 
@@ -167,7 +172,7 @@ def test_a_fault_ends_homing_and_nothing_moves_after_the_clear(stack):
     send_fault(stack.host, "protective-stop", "during homing")
     out, _ = home.communicate(timeout=30)
     assert home.returncode != 0 and "homing ended by a fault" in out, first + out
-    assert wait_until(lambda: stack.clear("--unlock").returncode == 0, 20.0, poll_s=1.0)
+    assert wait_until(lambda: stack.unlock().returncode == 0, 20.0, poll_s=1.0)
     time.sleep(1.0)
     assert not stack.status()["moving"]  # no motion without a new request
     stack.assert_new_goal_reached()

@@ -72,6 +72,7 @@ class Arm:
     backoff_s: float = 0.0
     next_attempt_mono_s: float = 0.0
     reconnect_attempts: int = 0
+    protective_stop_mono_s: float | None = None  # when this arm's protective stop was first seen
 
 
 class UR5Robot(Robot):
@@ -416,6 +417,8 @@ class UR5Robot(Robot):
         if arm.receive.isEmergencyStopped():
             self._latch(f"{arm.host}: emergency stop")
         elif arm.receive.isProtectiveStopped():
+            if arm.protective_stop_mono_s is None:
+                arm.protective_stop_mono_s = time.monotonic()
             self._latch(f"{arm.host}: protective stop")
         else:
             mode = arm.receive.getSafetyMode()
@@ -476,17 +479,17 @@ class UR5Robot(Robot):
             log.warning("%s: reconnect attempt %d failed (%s); next in %.1f s", arm.host, arm.reconnect_attempts,
                         why, arm.backoff_s)
 
-    def clear_fault(self, unlock_protective_stop: bool = False) -> tuple[bool, str]:
-        """The operator's clear: (True, what was done) once the arms can move again, else (False, why not).
+    def clear_fault(self, done: list[str] | None = None) -> tuple[bool, str]:
+        """The operator's clear: (True, what was done) once the arms can move again, else (False, why not);
+        `done`: what was done before it, said first.
 
         Motion resumes only with the next fresh command."""
-        with self._lock:
-            down = [a.host for a in self._arms if not a.connected]
-            if down:
-                return False, f"not connected to {', '.join(down)} (reconnecting); clear again once it is back"
-        done: list[str] = []
+        done = list(done or [])
+        down = self._down()
+        if down:
+            return False, "; ".join(done + [down])
         try:
-            ok, why = self._clear(unlock_protective_stop, done)
+            ok, why = self._clear(done)
         except Exception as e:  # noqa: BLE001 - the operator gets the reason, the fault stays latched
             ok, why = False, f"clearing failed: {type(e).__name__}: {e}"
         if not ok:
@@ -496,20 +499,49 @@ class UR5Robot(Robot):
         self._deliver_notices()
         return True, "; ".join(done + [f"cleared (was: {why or 'no fault'}); moves again on the next command"])
 
-    def _clear(self, unlock_protective_stop: bool, done: list[str]) -> tuple[bool, str]:
-        """(True, the fault that was latched) or (False, why it stays); `done` collects what was done."""
-        for arm in self._arms:
-            if unlock_protective_stop and arm.receive.isProtectiveStopped():
+    def unlock_protective_stop(self, by: str) -> tuple[bool, str]:
+        """Unlock the arms' protective stops through the dashboard server, then clear: (True, what was done),
+        else (False, why not). Refused, with nothing sent, until `unlock_after_s` after each stop."""
+        down = self._down()
+        if down:
+            return False, down
+        stopped = [arm for arm in self._arms if arm.receive.isProtectiveStopped()]
+        if not stopped:
+            return False, "no arm is protective-stopped: nothing to unlock (`dlo robot clear` clears other faults)"
+        now = time.monotonic()
+        for arm in stopped:
+            if arm.protective_stop_mono_s is None:  # stopped since the monitor last looked: the stop is now
+                arm.protective_stop_mono_s = now
+            wait_s = self.config.unlock_after_s - (now - arm.protective_stop_mono_s)
+            if wait_s > 0:
+                return False, (f"{arm.host} stopped {now - arm.protective_stop_mono_s:.1f} s ago: UR allows an unlock "
+                               f"{self.config.unlock_after_s:g} s after the stop; again in {wait_s:.1f} s")
+        done = []
+        try:
+            for arm in stopped:
                 self._driver.unlock_protective_stop(arm.host, self.config.connect_timeout_s)
-                done.append(f"{arm.host}: protective stop unlocked")
+                done.append(f"{arm.host}: protective stop unlocked by {by}")
+                log.warning("%s: protective stop unlocked by %s", arm.host, by)
                 _wait_until(lambda: not arm.receive.isProtectiveStopped(), self.config.unlock_wait_s)
+        except Exception as e:  # noqa: BLE001 - the reason goes back; the fault stays latched
+            return False, "; ".join(done + [f"unlocking failed: {type(e).__name__}: {e}"])
+        return self.clear_fault(done)
+
+    def _down(self) -> str:
+        """Why nothing can be cleared now ("" when every arm is connected)."""
+        with self._lock:
+            down = [a.host for a in self._arms if not a.connected]
+        return f"not connected to {', '.join(down)} (reconnecting); clear again once it is back" if down else ""
+
+    def _clear(self, done: list[str]) -> tuple[bool, str]:
+        """(True, the fault that was latched) or (False, why it stays); `done` collects what was done."""
         with self._lock:
             for arm in self._arms:
                 if arm.receive.isEmergencyStopped():
                     return False, f"{arm.host} is emergency-stopped: release the button, re-enable the arm, clear again"
                 if arm.receive.isProtectiveStopped():
                     return False, (f"{arm.host} is still protective-stopped: unlock it on the pendant, or "
-                                   f"`dlo robot clear --unlock` (UR allows it 5 s after the stop)")
+                                   f"`dlo robot unlock` (the safety role; UR allows it 5 s after the stop)")
                 mode = arm.receive.getSafetyMode()
                 if mode not in MOVING_SAFETY_MODES:
                     return False, f"{arm.host} is in safety mode {SAFETY_MODES.get(mode, mode)}: resolve it on the pendant"
@@ -520,6 +552,7 @@ class UR5Robot(Robot):
                                        f"Remote Control mode (and look on it for why it stopped), then clear again")
                     done.append(f"{arm.host}: control script restarted")
                 self._arm_ready(arm)
+                arm.protective_stop_mono_s = None
             was, self._fault = self._fault, ""
             self._prev_r_dot = np.zeros(self.task.n)
         return True, was

@@ -10,9 +10,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from schemas.keys import ROBOT_CLEAR
+from schemas.keys import ROBOT_CLEAR, ROBOT_UNLOCK
 from services.robot_io.requests_cli import home, reset
-from schemas.messages import ClearFault, RobotFault
+from schemas.messages import ClearFault, RobotFault, UnlockProtectiveStop
 from services.bus import Bus, Invalid
 from services.bus.operator import no_service, open_session
 from services.options import bus_options
@@ -67,7 +67,7 @@ POINTS = (("origin", "the table ORIGIN"), ("x_axis", "a point on the table's +x 
 @click.group()
 def robot():
     """The rig: drive it home, reset the twin's object; the real arms (UR5 over RTDE): record the table
-    frame, clear a latched fault.
+    frame, clear a latched fault, unlock a protective stop.
 
     \b
     Commissioning a rig, step by step:
@@ -76,6 +76,7 @@ def robot():
       dlo robot-io --backend ur5 --task real2d --table-frame table.json --dry-run   shadow: logs speedL, twin moves
       dlo robot-io --backend ur5 --task real2d --host 192.168.1.10 --table-frame table.json
       dlo robot clear                                        after a stop, once its cause is gone
+      dlo robot unlock                                       a protective stop from afar (the safety role)
       dlo robot home                                         between goals: the ends back to the home pose
     Two arms (tasks 2d, 3d): record each with --arm 0 / --arm 1 into the same table.json.
     """
@@ -174,38 +175,60 @@ def _describe(frame: ArmFrame) -> None:
     click.echo(f"  table normal is {tilt:.1f}° from the base z axis")
 
 
-@robot.command()
-@bus_options(default_mode="client")
-@click.option("--unlock", is_flag=True,
-              help="Also unlock a protective stop through the UR dashboard server (UR allows it 5 s after the stop).")
-@click.option("--operator", default=lambda: os.environ.get("USER", ""), help="Your name, for the record.")
-@click.option("--wait-s", type=click.FloatRange(0.1, 60.0), default=5.0, show_default=True,
-              help="How long to look for robot_io on the bus.")
-def clear(bus_config, unlock: bool, operator: str, wait_s: float):
+def _fault_command(func):
+    """A `dlo robot` command that asks robot_io's UR5 backend about its fault: bus options, who asks, how long."""
+    func = click.option("--wait-s", type=click.FloatRange(0.1, 60.0), default=5.0, show_default=True,
+                        help="How long to look for robot_io on the bus.")(func)
+    func = click.option("--operator", default=lambda: os.environ.get("USER", ""), help="Your name, for the record.")(func)
+    return robot.command()(bus_options(default_mode="client")(func))
+
+
+@_fault_command
+def clear(bus_config, operator: str, wait_s: float):
     """Clear robot_io's latched fault, once the cause is gone: a protective or emergency stop, a lost
     connection or an error. Nothing moves at the clear itself; the arm moves on the next command.
 
     \b
     Examples:
       dlo robot clear                  after unlocking the protective stop on the pendant
-      dlo robot clear --unlock         unlock it from here (the dashboard server), then clear
+      dlo robot unlock                 unlock it from afar instead (the safety role), which also clears
     Exit status: 0 cleared, 1 refused (the reason is printed), 2 no robot_io answered, 3 no bus.
     """
-    request = ClearFault(operator=operator[:100], unlock_protective_stop=unlock)
+    _ask_robot_io(bus_config, ROBOT_CLEAR, ClearFault(operator=operator[:100]), wait_s)
+
+
+@_fault_command
+def unlock(bus_config, operator: str, wait_s: float):
+    """Unlock a UR protective stop through the arm's dashboard server, then clear: the safety role's right
+    (its credentials in --bus-config on a secure bus), not the operator's. UR allows it 5 s after the stop;
+    sooner, robot_io refuses and says how long to wait. Who unlocked goes on robot/fault, so it is recorded.
+
+    \b
+    Examples:
+      dlo robot unlock --operator alice --bus-config DIR/safety/zenoh.json5
+    Exit status: 0 unlocked and cleared, 1 refused (the reason is printed), 2 no robot_io answered, 3 no bus.
+    """
+    if not operator.strip():
+        raise click.UsageError("--operator NAME: who unlocks, for the record")
+    _ask_robot_io(bus_config, ROBOT_UNLOCK, UnlockProtectiveStop(operator=operator.strip()[:100]), wait_s)
+
+
+def _ask_robot_io(bus_config, key, request, wait_s: float) -> None:
+    """Query robot_io's fault service `key` and report its RobotFault; exits 1 refused, 2 no answer."""
     with open_session(bus_config) as session:
         bus = Bus(session, bus_config.rig)
         deadline = time.monotonic() + wait_s
         reply = None
         while reply is None and time.monotonic() < deadline:  # a fresh session learns of robot_io within ms
-            reply = bus.query(ROBOT_CLEAR, request, timeout_s=max(wait_s, 10.0))
+            reply = bus.query(key, request, timeout_s=max(wait_s, 10.0))
             if reply is None:
                 time.sleep(0.1)
     if reply is None:
-        click.echo(no_service("robot-io --backend ur5", bus_config, f"no robot_io answers on {ROBOT_CLEAR.on(bus_config.rig)}"),
+        click.echo(no_service("robot-io --backend ur5", bus_config, f"no robot_io answers on {key.on(bus_config.rig)}"),
                    err=True)
         raise SystemExit(2)
     if isinstance(reply, Invalid) or not isinstance(reply, RobotFault):
-        click.echo(f"robot_io failed to clear: {reply.error if isinstance(reply, Invalid) else reply}", err=True)
+        click.echo(f"robot_io failed: {reply.error if isinstance(reply, Invalid) else reply}", err=True)
         raise SystemExit(1)
     if reply.fault:
         click.echo(f"still latched: {reply.fault}\n  {reply.detail}", err=True)

@@ -118,4 +118,6 @@ class UR5Config(BaseModel):
     reconnect_max_backoff_s: Annotated[float, Field(gt=0)] = Field(8.0, description="the wait doubles up to this, s")
     unlock_wait_s: Annotated[float, Field(gt=0, le=30)] = Field(
         3.0, description="after a dashboard unlock, how long to wait for the protective stop to go, s")
+    unlock_after_s: float = Field(5.0, ge=5.0, description="an unlock is refused until this long after the "
+                                                            "protective stop, s (UR's rule: 5 s at the least)")
     rtde_frequency_hz: float = Field(-1.0, description="RTDE update rate; -1: the robot's own (500 Hz e-series, 125 Hz CB3)")
