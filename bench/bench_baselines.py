@@ -65,7 +65,7 @@ def main() -> int:
     print(f"{'method':8} {'task':4} {'ticks':>5} {'mean ms':>8} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} "
           f"{'cpu mean':>8} {'cpu p95':>7} {'target':>7} {'p95/target':>10}")
     from services.estimator.forward_models import shipped_fkm_path
-    from services.experiment.sac import shipped_policy_path
+    from services.baselines.sac import shipped_policy_path
 
     shipped = {"fkm-mpc": shipped_fkm_path, "sac": shipped_policy_path}
     for method, target in TARGETS_MS.items():

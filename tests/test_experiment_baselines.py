@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from services.estimator.forward_models import ForwardConfig, ForwardModel, load_forward, save_forward, shipped_fkm_path
 from services.estimator.synthetic import JacobianField, synthetic_samples
 from services.experiment.cli import eval_command
-from services.experiment.sac import SACTrainConfig, load_policy, read_record, shipped_policy_path, train_sac
+from services.baselines.sac import SACTrainConfig, load_policy, read_record, shipped_policy_path, train_sac
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,7 @@ from services.experiment.cli import parse_cases
 from services.core.pose_servo import PoseServo as ReplayConfig, pose_velocity as replay_velocity
 from services.experiment.report import markdown_table, summarize
 from services.experiment.runner import bend_sign, last_window
-from services.experiment.wls import WLSConfig, WLSJacobian, probe_schedule, wls_fit
+from services.baselines.wls import WLSConfig, WLSJacobian, probe_schedule, wls_fit
 from services.core.kinematics import quat_from_yaw, yaw_from_quat
 
 

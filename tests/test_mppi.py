@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.controller.mppi import MPPI, MPPIConfig, dof_to_twist_matrix, path_integral_weights
+from services.baselines.mppi import MPPI, MPPIConfig, dof_to_twist_matrix, path_integral_weights
 from services.core.kinematics import end_twists
 
 

@@ -333,10 +333,10 @@ def train_sac_command(task, out, steps, envs, dlo_name, seed, learning_starts, q
 
     \b
     Examples:
-      dlo train-sac --task 2d --steps 50000 --out services/experiment/models/sac-2d.pt
+      dlo train-sac --task 2d --steps 50000 --out services/baselines/models/sac-2d.pt
       dlo eval --task 2d --method sac --goals results/goals-2d.json --out /tmp/sac --cases 10
     """
-    from services.experiment.sac import SACTrainConfig, train_sac
+    from services.baselines.sac import SACTrainConfig, train_sac
 
     cfg = SACTrainConfig(task=task, steps=steps, envs=envs, dlo=dlo_name, seed=seed, learning_starts=learning_starts)
     record = train_sac(cfg, out, progress=not quiet, command=shlex.join(["dlo", "train-sac", *sys.argv[2:]]))

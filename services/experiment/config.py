@@ -11,13 +11,13 @@ from pydantic import BaseModel, Field
 from schemas.paper import TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
-from services.controller.mppi import MPPIConfig
+from services.baselines.mppi import MPPIConfig
 from services.estimator.adaptive import OnlineConfig
 from services.core.choices import PhysicsName
 from services.core.pose_servo import PoseServo
 from services.experiment.realism import Realism
 from services.experiment.vision_loop import VisionLoopConfig
-from services.experiment.wls import WLSConfig
+from services.baselines.wls import WLSConfig
 from services.tuned import controller_settings, merged, online_settings
 
 Method = Literal["ours", "ours-offline", "wls", "fkm-mpc", "sac", "replay"]
@@ -25,7 +25,7 @@ METHODS: tuple[str, ...] = ("ours", "ours-offline", "wls", "fkm-mpc", "sac", "re
 METHOD_LABELS = {"ours": "Ours", "ours-offline": "Ours (w/o online)", "wls": "WLS", "fkm-mpc": "FKM+MPC", "sac": "SAC",
                  "replay": "Replay (end poses)"}
 END_TO_END = ("fkm-mpc", "sac")
-"""Methods whose command comes straight from their own controller (services/experiment/baselines.py)."""
+"""Methods whose command comes straight from their own controller (services/baselines: fkm_mpc.py, sac.py)."""
 
 
 class EvalConfig(BaseModel):

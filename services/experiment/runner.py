@@ -29,7 +29,7 @@ from services.experiment.config import END_TO_END, EvalConfig
 from services.experiment.realism import DelayLine, seen_features
 from services.core.pose_servo import pose_velocity
 from services.experiment.vision_loop import VisionLoop, predicted_motion
-from services.experiment.wls import WLSJacobian
+from services.baselines.wls import WLSJacobian
 from services.robot_io.goals import GoalsFile, load_goals
 from services.robot_io.parallel import WorkerPool, cached_twin, ordered
 
@@ -78,7 +78,7 @@ def learned_model(cfg: EvalConfig, m: int = 8):
             model = load_forward(path)
             task = model.meta["task"]
         else:
-            from services.experiment.sac import load_policy, shipped_policy_path
+            from services.baselines.sac import load_policy, shipped_policy_path
 
             path = cfg.model_path or shipped_policy_path(cfg.task)
             model = load_policy(path, m)
@@ -92,7 +92,8 @@ def learned_model(cfg: EvalConfig, m: int = 8):
 
 def case_controller(cfg: EvalConfig, goal, m: int, length_m: float, index: int):
     """The per-goal controller of an end-to-end method (fkm-mpc: a fresh plan, seeded by the case)."""
-    from services.experiment.baselines import MPCController, SACController
+    from services.baselines.fkm_mpc import MPCController
+    from services.baselines.sac import SACController
 
     if cfg.method == "fkm-mpc":
         return MPCController(task_spec(cfg.task), learned_model(cfg, m), cfg.mpc, goal, length_m, seed=[cfg.mpc.seed, index])

@@ -20,13 +20,15 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName
+from services.controller.step import Sample
+from services.controller.validation import ValidGoal
 
 FORMAT = "dlo.sac-actor/v1"
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 
 def shipped_policy_path(task: str) -> Path:
-    """The SAC policy that ships in the package for `task`: services/experiment/models/sac-<task>.pt."""
+    """The SAC policy that ships in the package for `task`: services/baselines/models/sac-<task>.pt."""
     return MODELS_DIR / f"sac-{task}.pt"
 
 
@@ -131,3 +133,24 @@ def load_policy(path: str | Path, m: int = 8):
     policy.set_training_mode(False)
     policy.record = payload["record"]
     return policy
+
+
+class SACController:
+    """The sac baseline as a per-goal controller for the eval harness: the policy's deterministic action on the
+    environment's observation, within the rig's bounds (its action space)."""
+
+    def __init__(self, policy, goal: ValidGoal, m: int):
+        if list(goal.targets) != list(range(m)):
+            raise ValueError("sac: the policy was trained on whole shapes; give every feature as a target")
+        import torch
+
+        from services.envs.shape_control import observation  # gymnasium: only for a run that uses the policy
+
+        self.torch, self.policy, self.goal, self.observation = torch, policy, goal, observation
+
+    def command(self, sample: Sample) -> np.ndarray:
+        """The actor's mean action, squashed and scaled to the bounds (SB3's predict without its overhead)."""
+        obs = self.observation(sample.positions, sample.ends_pos, sample.ends_quat, self.goal.desired)
+        with self.torch.no_grad():
+            squashed = self.policy.actor({k: self.torch.as_tensor(v)[None] for k, v in obs.items()}, deterministic=True)
+        return self.policy.unscale_action(squashed.numpy()[0]).astype(float)
