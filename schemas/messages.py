@@ -141,6 +141,9 @@ class GoalResponse(Message):
                                    description="accepted: the number of features the goal was validated against")
     length_m: Finite | None = Field(None, description="accepted: the object length the goal was validated against, m "
                                                       "(None: unknown)")
+    robot_limits: dict[str, Any] | None = Field(
+        None, description="accepted: the limits robot_io announced (its safety layer's), which the goal's workspace "
+                          "and speeds were held within (None: none announced)")
 
 
 class GoalOutcome(Message):

@@ -297,3 +297,27 @@ def test_a_robot_fault_ends_the_goal_and_clearing_it_does_not_resume_motion(bus_
     after = [c for c in plant.commands if c.stamp_ns > idle.stamp_ns]
     assert all(not np.any(c.r_dot) for c in after)
     plant.close()
+
+
+def test_goals_and_speeds_are_held_within_the_limits_robot_io_announced(bus_config, bus):
+    from services.core.rig_limits import SafetyLimits
+
+    slow = SafetyLimits(max_linear_m_s=0.02, max_angular_rad_s=0.2, workspace_min_m=(-0.3, -0.3, -0.1),
+                        workspace_max_m=(0.3, 0.3, 0.1), max_separation_m=5.0, min_separation_m=0.0)
+    bus.health("robot_io", "running", settings={"limits": slow.model_dump(mode="json")})  # before the controller
+    plant, rng = make_plant(bus, "sim")
+    boxes = inboxes(bus)
+    with controller_thread(bus_config, clock="sim", law={"alpha": 1.0}):
+        plant.start()
+        outside = send(bus, GoalShape(goal_id="outside", positions=[[0.35, 0.0]], targets=[0]), boxes, "outside")
+        assert not outside.accepted and "outside the workspace" in outside.reason  # in the twin's box, not this one
+        goal_x = plant.x + plant.J @ rng.normal(scale=0.15, size=6)
+        answer = send(bus, GoalShape(goal_id="slow", positions=goal_x.reshape(8, 2).tolist(), tolerance_m=0.01),
+                      boxes, "slow")
+        assert answer.accepted and SafetyLimits.model_validate(answer.robot_limits) == slow
+        assert wait_until(lambda: len(plant.commands) >= 20, 20)
+    plant.close()
+    slow_bounds = axis_limits(SPEC, 0.02, 0.2)
+    moving = [np.array(c.r_dot) for c in plant.commands if any(c.r_dot)]
+    assert moving and all(is_safe_command(r, slow_bounds) for r in moving)
+    assert any(np.isclose(np.abs(r / slow_bounds).max(), 1.0) for r in moving)  # the bound held, by scaling

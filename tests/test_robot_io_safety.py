@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.robot_io.safety import SafetyLimits, apply_safety, restore_separation
+from services.core.rig_limits import SafetyLimits
+from services.robot_io.safety import apply_safety, restore_separation
 from services.robot_io.twin import TwinConfig, TwinRobot
 
 TASK2D, REAL2D = task_spec("2d"), task_spec("real2d")

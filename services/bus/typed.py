@@ -180,6 +180,8 @@ class Bus:
         self.rig = rig
         self.history_samples = history_samples
         self._declared: list = []
+        self._health: dict[str, TypedPublisher] = {}  # per service: kept, so a late subscriber gets its history
+        self._health_lock = threading.Lock()
 
     def key(self, key: Key | str) -> str:
         return _key_str(key, self.rig)
@@ -334,8 +336,16 @@ class Bus:
         return None
 
     def health(self, service: str, state: str, detail: str = "", settings: dict | None = None) -> None:
-        self.put(health_key(service, self.rig), ServiceHealth(service=service, state=state, detail=detail, pid=os.getpid(),
-                                                              settings=settings))
+        """Put `service`'s health through a publisher that keeps its history: what a service announced when it
+        started running (its settings) reaches a subscriber that comes later (the controller reads robot_io's
+        limits so)."""
+        with self._health_lock:
+            if service not in self._health:
+                self._health[service] = TypedPublisher(self.session, health_key(service, self.rig), ServiceHealth,
+                                                       True, self.history_samples)
+                self._declared.append(self._health[service])
+            pub = self._health[service]
+        pub.put(ServiceHealth(service=service, state=state, detail=detail, pid=os.getpid(), settings=settings))
 
     def liveliness_token(self, service: str):
         token = self.session.liveliness().declare_token(alive_key(service, self.rig))
@@ -377,3 +387,5 @@ class Bus:
             except Exception:  # noqa: BLE001 - already gone with its session
                 pass
         self._declared.clear()
+        with self._health_lock:
+            self._health.clear()

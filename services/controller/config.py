@@ -18,7 +18,7 @@ from services.controller.start_phase import StartPhase
 from services.controller.limits_in_law import StretchLimit
 from services.controller.stuck import StuckCheck
 from services.controller.twist import TwistLimit
-from services.core.rig_limits import twin_rig
+from services.core.rig_limits import SafetyLimits, twin_rig
 
 
 class ControlLaw(BaseModel):
@@ -116,3 +116,18 @@ class ControllerConfig(BaseModel):
         if self.estimator_timeout_s is not None:
             return self.estimator_timeout_s
         return 0.05 if self.clock == "wall" else 1.0
+
+
+def within_robot(cfg: ControllerConfig, limits: SafetyLimits | None) -> ControllerConfig:
+    """`cfg` held within what the robot's safety layer bounds (robot_io announces it): the law's and the
+    approach's speed bounds no faster than the robot's, so the direction of motion survives the robot's own
+    limits, and, unless `cfg` sets a workspace, the robot's box for goals. None (not known): `cfg` itself."""
+    if limits is None:
+        return cfg
+    def slower(bounds):
+        return bounds.model_copy(update={"max_linear_m_s": min(bounds.max_linear_m_s, limits.max_linear_m_s),
+                                         "max_angular_rad_s": min(bounds.max_angular_rad_s, limits.max_angular_rad_s)})
+    update = {"law": slower(cfg.law), "approach": cfg.approach.model_copy(update={"servo": slower(cfg.approach.servo)})}
+    if cfg.workspace_min_m is None and cfg.workspace_max_m is None:
+        update |= {"workspace_min_m": limits.workspace_min_m, "workspace_max_m": limits.workspace_max_m}
+    return cfg.model_copy(update=update)

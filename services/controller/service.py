@@ -22,14 +22,18 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import ValidationError
 
 from schemas import keys
+from schemas.keys import health_key
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
-                              GoalResponse, GoalShape, JacobianReply, RobotRequest, TickInputs, VelocityCommand)
+                              GoalResponse, GoalShape, JacobianReply, RobotRequest, ServiceHealth, TickInputs,
+                              VelocityCommand)
 from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
-from services.bus.typed import Invalid, Latest
-from services.controller.config import ControllerConfig
+from services.bus.typed import Invalid, Latest, decode
+from services.controller.config import ControllerConfig, within_robot
+from services.core.rig_limits import SafetyLimits
 from services.core.bounds import is_safe_command
 from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.step import GoalStepper, Sample, sample_of
@@ -99,6 +103,8 @@ class ControllerService:
         b.subscribe(keys.ROBOT_RESET, lambda r: self._on_robot_request("reset the object", r))
         self._robot_io_lost_mono_s: float | None = None
         b.watch_alive("robot_io", self._on_robot_io_alive)
+        self.robot_limits: SafetyLimits | None = None  # what robot_io announced its safety layer bounds
+        b.subscribe_history(health_key("robot_io", b.rig), self._on_robot_io_health, lambda miss: None)
         self._lock = threading.RLock()
         self._wake = threading.Event()
         self.run: Run | None = None
@@ -117,13 +123,24 @@ class ControllerService:
 
     # -- goals -----------------------------------------------------------------------------------------------
 
-    def object_limits(self) -> ObjectLimits:
+    def _on_robot_io_health(self, sample) -> None:
+        health = decode(ServiceHealth, sample.payload.to_bytes(), str(sample.key_expr))
+        if isinstance(health, ServiceHealth) and health.state == "running" and "limits" in (health.settings or {}):
+            try:
+                self.robot_limits = SafetyLimits.model_validate(health.settings["limits"])
+            except ValidationError as e:
+                self.log.warning("robot_io announced limits that do not parse (%s); goals keep the configured ones", e)
+                return
+            self.log.info("robot_io's limits: %s", self.robot_limits)
+
+    def object_limits(self, cfg: ControllerConfig | None = None) -> ObjectLimits:
+        cfg = cfg or self.cfg
         f, s = self.features.value, self.state.value
         m = len(f.positions) if f is not None and f.valid else self.cfg.features_m
         length = self.cfg.dlo_length_m
         if length is None and f is not None and f.valid and s is not None:
             length = observed_length_m(np.asarray(s.ends_pos), np.asarray(f.positions))
-        lo, hi = self.cfg.workspace()
+        lo, hi = cfg.workspace()
         return ObjectLimits(m=m, l=self.spec.l, length_m=length, workspace_min_m=lo, workspace_max_m=hi)
 
     def _on_bad_goal(self, bad: Invalid) -> None:
@@ -156,8 +173,10 @@ class ControllerService:
     def _on_goal(self, goal: GoalShape) -> None:
         if self._flooded(goal.goal_id):
             return
+        robot = self.robot_limits
+        cfg = within_robot(self.cfg, robot)
         try:
-            limits = self.object_limits()
+            limits = self.object_limits(cfg)
             valid = validate_goal(goal, limits)
         except GoalRejected as e:
             self._reject(goal.goal_id, str(e))
@@ -165,14 +184,15 @@ class ControllerService:
         with self._lock:
             if self.run is not None:
                 self._finish(False, f"preempted by goal {goal.goal_id!r}", phase="cancelled", result="preempted")
-            score = self.cfg.goal_score(valid.tolerance_m, valid.time_budget_s)
-            stepper = GoalStepper(self.spec, self.cfg, valid, m=limits.m, length_m=limits.length_m)
+            score = cfg.goal_score(valid.tolerance_m, valid.time_budget_s)
+            stepper = GoalStepper(self.spec, cfg, valid, m=limits.m, length_m=limits.length_m)
             self.run = Run(valid, score, stepper, time.monotonic())
             self.phase, self.reason, self.last_error_m = "running", "", None
             self._respond(GoalResponse(goal_id=goal.goal_id, accepted=True,
                                        reason=f"{len(valid.targets)} targets, tolerance {valid.tolerance_m:g} m, "
                                               f"budget {valid.time_budget_s:g} s",
-                                       features_m=limits.m, length_m=limits.length_m))
+                                       features_m=limits.m, length_m=limits.length_m,
+                                       robot_limits=robot.model_dump(mode="json") if robot else None))
         self.log.info("goal %r accepted (%d targets)", goal.goal_id, len(valid.targets))
         self._wake.set()
 

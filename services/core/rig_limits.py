@@ -66,3 +66,28 @@ def real_rig() -> RigLimits:
     """A real arm over a table: slow, and a box over the table."""
     return RigLimits(max_linear_m_s=0.05, max_angular_rad_s=0.5, workspace_min_m=(-0.5, -0.5, 0.0),
                      workspace_max_m=(0.5, 0.5, 0.4))
+
+
+class SafetyLimits(BaseModel):
+    """What robot_io's safety layer bounds, for one object on one rig (`SafetyLimits.of`); robot_io announces
+    it in its health, and the controller keeps its goals and speeds within it."""
+
+    max_linear_m_s: float = Field(gt=0.0, description="per linear axis, m/s")
+    max_angular_rad_s: float = Field(gt=0.0, description="per angular axis, rad/s")
+    workspace_min_m: tuple[float, float, float] = Field(description="box corner x y z, m")
+    workspace_max_m: tuple[float, float, float] = Field(description="box corner x y z, m")
+    max_separation_m: float = Field(gt=0.0, description="ends are never driven further apart, m")
+    min_separation_m: float = Field(ge=0.0, description="ends are never driven closer, m")
+
+    @classmethod
+    def of(cls, rig: RigLimits, length_m: float) -> "SafetyLimits":
+        """The rig's limits for an object of `length_m`: its separation range scaled to that length."""
+        closest, furthest = rig.separation_m(length_m)
+        return cls(max_linear_m_s=rig.max_linear_m_s, max_angular_rad_s=rig.max_angular_rad_s,
+                   workspace_min_m=rig.workspace_min_m, workspace_max_m=rig.workspace_max_m,
+                   max_separation_m=furthest, min_separation_m=closest)
+
+    @classmethod
+    def for_task(cls, task: str, length_m: float) -> "SafetyLimits":
+        """The twin's limits in `task` for an object of `length_m`."""
+        return cls.of(twin_rig(task), length_m)

@@ -22,6 +22,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from schemas.tasks import task_spec
+from services.controller.config import within_robot
 from services.controller.scoring import GoalScore, score_trajectory, target_error, task_error_norm
 from services.controller.step import GoalStepper, Sample
 from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
@@ -131,7 +132,8 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     robot = cached_twin(cfg.task, gf.object, gf.m, physics)
     if from_start:
         robot.reset()
-    lo, hi = cfg.controller.workspace()
+    controller = within_robot(cfg.controller, robot.limits)  # as the service holds a goal within robot_io's
+    lo, hi = controller.workspace()
     limits = ObjectLimits(m=gf.m, l=spec.l, length_m=gf.object.length_m, workspace_min_m=lo, workspace_max_m=hi)
     goal_msg = gf.goal_message(index, goal_id=goal_id, tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s)
     case: dict = {"index": index, "goal_id": goal_id, "method": cfg.method, "task": cfg.task}
@@ -141,7 +143,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         return {**case, "success": False, "reason": f"goal rejected: {e}", "errors_m": [], "final_error_m": None,
                 "task_time_s": None, "wall_s": time.perf_counter() - wall0}
     goal_rec = gf.goals[index]
-    stepper = GoalStepper(spec, cfg.controller, goal, m=gf.m, length_m=gf.object.length_m)
+    stepper = GoalStepper(spec, controller, goal, m=gf.m, length_m=gf.object.length_m)
     end_to_end = cfg.method in END_TO_END
     source = case_controller(cfg, goal, gf.m, gf.object.length_m, index) if end_to_end else jacobian_source(cfg, gf.m)
     command_s: list[float] = []

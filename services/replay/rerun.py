@@ -31,7 +31,8 @@ from schemas.keys import Key
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalOutcome, GoalResponse,
                               GoalShape, JacobianReply, ServiceHealth, VelocityCommand)
 from schemas.tasks import task_spec
-from services.controller.config import ControllerConfig
+from services.controller.config import ControllerConfig, within_robot
+from services.core.rig_limits import SafetyLimits
 from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.pairing import commanded_for
 from services.controller.step import GoalStepper, sample_of
@@ -304,7 +305,8 @@ def _start_goal(run: _Rerun, response: GoalResponse, shape: GoalShape | None, ta
         goal.notes.append("its GoalShape (or the task) was not recorded: not re-run")
         goal.rerun = False
         return None
-    cfg = run.controller_config(task)
+    robot = SafetyLimits.model_validate(response.robot_limits) if response.robot_limits else None
+    cfg = within_robot(run.controller_config(task), robot)  # as the controller held the goal
     spec = task_spec(cfg.task)
     lo, hi = cfg.workspace()
     m = response.features_m or cfg.features_m

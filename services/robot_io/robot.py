@@ -15,6 +15,7 @@ from pydantic import BaseModel
 
 from schemas.paper import CONTROL_PERIOD_S
 from schemas.tasks import TaskSpec
+from services.core.rig_limits import SafetyLimits
 
 
 @dataclass
@@ -42,6 +43,7 @@ class Robot(abc.ABC):
 
     config_class: type[BaseModel]
     name: str
+    limits: SafetyLimits  # what its safety layer bounds (robot_io announces it in its health)
 
     def __init__(self, config: BaseModel, task: TaskSpec):
         self.config = config

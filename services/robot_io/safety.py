@@ -13,35 +13,10 @@ Each change is reported in `reasons`, which the state message carries as `clip_r
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, Field
 
 from schemas.tasks import ANGULAR_AXES, TaskSpec
-from services.core.rig_limits import RigLimits, twin_rig
+from services.core.rig_limits import SafetyLimits
 from services.core.kinematics import end_twists, task_vector
-
-class SafetyLimits(BaseModel):
-    """What the safety layer bounds, for one object on one rig (`SafetyLimits.of`)."""
-
-    max_linear_m_s: float = Field(gt=0.0, description="per linear axis, m/s")
-    max_angular_rad_s: float = Field(gt=0.0, description="per angular axis, rad/s")
-    workspace_min_m: tuple[float, float, float] = Field(description="box corner x y z, m")
-    workspace_max_m: tuple[float, float, float] = Field(description="box corner x y z, m")
-    max_separation_m: float = Field(gt=0.0, description="ends are never driven further apart, m")
-    min_separation_m: float = Field(ge=0.0, description="ends are never driven closer, m")
-
-    @classmethod
-    def of(cls, rig: RigLimits, length_m: float) -> "SafetyLimits":
-        """The rig's limits for an object of `length_m`: its separation range scaled to that length."""
-        closest, furthest = rig.separation_m(length_m)
-        return cls(max_linear_m_s=rig.max_linear_m_s, max_angular_rad_s=rig.max_angular_rad_s,
-                   workspace_min_m=rig.workspace_min_m, workspace_max_m=rig.workspace_max_m,
-                   max_separation_m=furthest, min_separation_m=closest)
-
-    @classmethod
-    def for_task(cls, task: str, length_m: float) -> "SafetyLimits":
-        """The twin's limits in `task` for an object of `length_m`."""
-        return cls.of(twin_rig(task), length_m)
-
 
 def check_command(task: TaskSpec, r_dot) -> np.ndarray:
     """ṙ as a float array, or ValueError saying what is wrong with it (wrong length, NaN, infinite)."""

@@ -362,10 +362,12 @@ def serve(robot: Robot, cfg: ServiceConfig, bus_config: BusConfig, stop: threadi
             robot.disconnect()
 
     try:
-        with run_service(cfg.name, bus_config, stop, realtime=realtime) as svc:
+        with run_service(cfg.name, bus_config, stop, announce=False, realtime=realtime) as svc:
             svc.log.info("%s backend, task %s, %s clock", robot.name, robot.task.name, cfg.clock)
             if hasattr(robot, "attach_bus"):  # a backend with bus duties of its own (ur5: robot/fault, robot/clear)
                 robot.attach_bus(svc.bus)
+            # the controller keeps its goals and speeds within what the safety layer bounds
+            svc.announce(settings={"limits": robot.limits.model_dump(mode="json")})
             try:
                 RobotIO(robot, cfg, svc).run()
             finally:

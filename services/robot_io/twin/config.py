@@ -5,8 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, Field, model_validator
 
 from schemas.tasks import DEFAULT_FEATURES, TaskName, task_spec
-from services.core.rig_limits import RigLimits, twin_rig
-from services.robot_io.safety import SafetyLimits
+from services.core.rig_limits import RigLimits, SafetyLimits, twin_rig
 from services.robot_io.twin.catalogue import DLOParams, resolve_one
 
 

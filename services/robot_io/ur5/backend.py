@@ -29,7 +29,8 @@ from schemas.tasks import TaskSpec
 from services.core.kinematics import end_twists, task_vector
 from services.core.pose_servo import PoseServo, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
-from services.robot_io.safety import SafetyLimits, apply_safety, check_command, restore_separation, translating_ends
+from services.core.rig_limits import SafetyLimits
+from services.robot_io.safety import apply_safety, check_command, restore_separation, translating_ends
 from services.robot_io.ur5.config import UR5Config
 from services.robot_io.ur5.driver import RtdeDriver, UR5SetupError
 from services.robot_io.ur5.frames import (
