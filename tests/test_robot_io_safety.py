@@ -1,4 +1,4 @@
-"""The safety layer: speed limits per axis, the workspace box, the separation guard, refused commands."""
+"""The safety layer: speed limits (direction kept), the workspace box, the separation guard, refused commands."""
 
 from __future__ import annotations
 
@@ -15,10 +15,11 @@ LIMITS = SafetyLimits.for_task("2d", length_m=0.5)  # separation within [0.05, 0
 ENDS = np.array([[-0.2, 0.0, 0.0], [0.2, 0.0, 0.0]])  # 0.4 m apart
 
 
-def test_each_axis_is_clipped_to_its_own_bound_and_says_so():
+def test_a_command_over_a_bound_is_scaled_as_a_whole_and_says_so():
+    # per-axis clipping (0.1, -0.02, -1.0, ...) would turn the direction; the worst axis, wz at 2x, halves all
     applied, reasons = apply_safety(TASK2D, [0.3, -0.02, -2.0, 0.0, 0.0, 0.5], ENDS, LIMITS, 0.1)
-    assert applied == pytest.approx([0.1, -0.02, -1.0, 0.0, 0.0, 0.5])
-    assert len(reasons) == 2 and "end0.vx" in reasons[0] and "end0.wz" in reasons[1]
+    assert applied == pytest.approx([0.1, -0.02 / 3, -2.0 / 3, 0.0, 0.0, 0.5 / 3])
+    assert len(reasons) == 1 and "end0.vx" in reasons[0] and "scaled by 0.333" in reasons[0]
     untouched, none = apply_safety(TASK2D, [0.01, 0, 0.1, 0, 0, 0], ENDS, LIMITS, 0.1)
     assert none == [] and untouched == pytest.approx([0.01, 0, 0.1, 0, 0, 0])
 
@@ -126,3 +127,14 @@ def test_no_output_exceeds_the_bounds_whatever_comes_in(seed):
         applied, _ = apply_safety(task, r_dot, ends, limits, 0.1)
         bound = np.where(task.angular_mask, limits.max_angular_rad_s, limits.max_linear_m_s)
         assert np.all(np.abs(applied) <= bound + 1e-12), (task.name, r_dot, applied)
+
+
+def test_where_the_rig_bounds_an_ends_speed_a_diagonal_is_slowed_to_it():
+    from services.core.rig_limits import real_rig
+
+    limits = SafetyLimits.of(real_rig(), 0.5)  # 0.05 m/s per axis and per end
+    applied, reasons = apply_safety(REAL2D, [0.05, 0.05, 0.0], np.array([[0.0, 0, 0], [0.3, 0, 0]]), limits, 0.1)
+    assert np.linalg.norm(applied[:2]) == pytest.approx(0.05) and applied[0] == pytest.approx(applied[1])
+    assert "end 0 at 0.071 m/s" in reasons[0]
+    within, none = apply_safety(REAL2D, [0.03, 0.03, 0.0], np.array([[0.0, 0, 0], [0.3, 0, 0]]), limits, 0.1)
+    assert none == [] and within == pytest.approx([0.03, 0.03, 0.0])

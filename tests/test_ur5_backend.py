@@ -91,11 +91,13 @@ def test_speed_and_acceleration_limits(rigs):
     seen = [robot.send_action(np.array([1.0, 0.0, -5.0])) for _ in range(4)]
     vx = [a.r_dot[0] for a in seen]
     np.testing.assert_allclose(vx, [0.02, 0.04, 0.05, 0.05])  # +0.2 m/s² × 0.1 s per step, then 0.05 m/s
-    np.testing.assert_allclose([a.r_dot[2] for a in seen], [-0.15, -0.3, -0.45, -0.5])  # 1.5 rad/s², 0.5 rad/s
+    # 1.5 rad/s² per step; from the third step the speed limit scales what the acceleration limit let through
+    # as a whole (0.06, -0.45 -> 0.05, -0.375): per axis it would have been -0.45, then -0.5
+    np.testing.assert_allclose([a.r_dot[2] for a in seen], [-0.15, -0.3, -0.375, -0.375])
     assert all(a.clipped for a in seen)
     assert any("acceleration limit" in r for r in seen[0].reasons)
     assert any("speed limit" in r for r in seen[-1].reasons)
-    np.testing.assert_allclose(arm.args("speedL")[-1][0], [0.0, 0.05, 0, 0, 0, -0.5], atol=1e-12)
+    np.testing.assert_allclose(arm.args("speedL")[-1][0], [0.0, 0.05, 0, 0, 0, -0.375], atol=1e-12)
     # a stop is never slowed down by the acceleration limit
     np.testing.assert_allclose(robot.send_action(np.zeros(3)).r_dot, 0.0)
 
@@ -104,7 +106,7 @@ def test_workspace_box_in_the_table_frame(rigs):
     robot, (arm,) = rigs()
     x_max = robot.config.limits.workspace_max_m[0]
     place(arm, [x_max - 0.006, 0.0, 0.02], TURNED)
-    applied = robot.send_action(np.array([0.05, 0.01, 0.0]))
+    applied = robot.send_action(np.array([0.04, 0.01, 0.0]))  # within the arm's 0.05 m/s tool speed
     # 6 mm left: at most 0.02 m/s, as the arm may keep this speed for the deadman's 0.3 s
     np.testing.assert_allclose(applied.r_dot[:2], [0.02, 0.01], atol=1e-9)
     assert any("workspace" in r for r in applied.reasons)

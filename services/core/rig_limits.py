@@ -29,6 +29,9 @@ class RigLimits(BaseModel):
     workspace_max_m: Corner = Field((1.0, 1.0, 1.7), description="high corner of the box, x y z, m")
     max_linear_m_s: Annotated[float, Field(gt=0, le=1.0)] = Field(0.1, description="per linear axis, m/s")
     max_angular_rad_s: Annotated[float, Field(gt=0, le=3.2)] = Field(1.0, description="per angular axis, rad/s")
+    max_end_speed_m_s: Annotated[float, Field(gt=0, le=1.0)] | None = Field(
+        None, description="each end's speed, the norm of its linear velocity (a UR's tool speed), m/s; None: per "
+                          "axis only")
     max_linear_acc_m_s2: Annotated[float, Field(gt=0, le=5.0)] = Field(
         0.5, description="per linear axis, m/s² (a real arm; the twin has no inertia to bound)")
     max_angular_acc_rad_s2: Annotated[float, Field(gt=0, le=10.0)] = Field(1.5, description="per angular axis, rad/s²")
@@ -64,8 +67,8 @@ def twin_rig(task: str) -> RigLimits:
 
 def real_rig() -> RigLimits:
     """A real arm over a table: slow, and a box over the table."""
-    return RigLimits(max_linear_m_s=0.05, max_angular_rad_s=0.5, workspace_min_m=(-0.5, -0.5, 0.0),
-                     workspace_max_m=(0.5, 0.5, 0.4))
+    return RigLimits(max_linear_m_s=0.05, max_angular_rad_s=0.5, max_end_speed_m_s=0.05,
+                     workspace_min_m=(-0.5, -0.5, 0.0), workspace_max_m=(0.5, 0.5, 0.4))
 
 
 class SafetyLimits(BaseModel):
@@ -74,6 +77,8 @@ class SafetyLimits(BaseModel):
 
     max_linear_m_s: float = Field(gt=0.0, description="per linear axis, m/s")
     max_angular_rad_s: float = Field(gt=0.0, description="per angular axis, rad/s")
+    max_end_speed_m_s: float | None = Field(None, gt=0.0, description="each end's linear speed (norm), m/s; None: "
+                                                                       "per axis only")
     workspace_min_m: tuple[float, float, float] = Field(description="box corner x y z, m")
     workspace_max_m: tuple[float, float, float] = Field(description="box corner x y z, m")
     max_separation_m: float = Field(gt=0.0, description="ends are never driven further apart, m")
@@ -84,7 +89,7 @@ class SafetyLimits(BaseModel):
         """The rig's limits for an object of `length_m`: its separation range scaled to that length."""
         closest, furthest = rig.separation_m(length_m)
         return cls(max_linear_m_s=rig.max_linear_m_s, max_angular_rad_s=rig.max_angular_rad_s,
-                   workspace_min_m=rig.workspace_min_m, workspace_max_m=rig.workspace_max_m,
+                   max_end_speed_m_s=rig.max_end_speed_m_s, workspace_min_m=rig.workspace_min_m, workspace_max_m=rig.workspace_max_m,
                    max_separation_m=furthest, min_separation_m=closest)
 
     @classmethod

@@ -3,7 +3,8 @@
     limits = SafetyLimits.for_task("2d", length_m=0.55)
     applied, reasons = apply_safety(task_spec("2d"), r_dot, ends_pos, limits, dt_s=0.1)
 
-In order: per-axis speed limits, the separation guard (the ends are never driven further apart than the
+In order: the speed limits (ṙ scaled as a whole, its direction kept: per axis, and per end by the norm where
+the rig bounds an end's speed), the separation guard (the ends are never driven further apart than the
 object allows, nor into each other), the workspace box (an end never leaves it within the step), and last a
 common slow-down of the translation should the guard have pushed an axis past its speed limit: the output
 never exceeds any of the bounds.
@@ -28,13 +29,24 @@ def check_command(task: TaskSpec, r_dot) -> np.ndarray:
     return arr
 
 
-def clip_speeds(task: TaskSpec, r_dot: np.ndarray, limits: SafetyLimits) -> tuple[np.ndarray, list[str]]:
-    """Each axis within its bound (linear m/s, angular rad/s); the other axes untouched."""
+def bound_speeds(task: TaskSpec, r_dot: np.ndarray, limits: SafetyLimits) -> tuple[np.ndarray, list[str]]:
+    """ṙ scaled by one factor, its direction kept, so that every axis is within its bound (linear m/s,
+    angular rad/s) and each end's linear speed within `max_end_speed_m_s` when the rig has one."""
     bound = np.array([limits.max_angular_rad_s if ang else limits.max_linear_m_s for ang in task.angular_mask])
-    out = np.clip(r_dot, -bound, bound)
-    reasons = [f"{name} {r:+.3f} -> {o:+.3f} (speed limit)"
-               for name, r, o in zip(task.dof_names, r_dot, out) if r != o]
-    return out, reasons
+    over = np.abs(r_dot) / bound
+    k = int(np.argmax(over))
+    factor, why = (1.0 / float(over[k]), f"{task.dof_names[k]} {r_dot[k]:+.3f}") if over[k] > 1.0 + 1e-9 else (1.0, "")
+    if limits.max_end_speed_m_s is not None:
+        speeds = np.linalg.norm(end_twists(task, r_dot)[:, :3], axis=1)  # m/s, per end, as asked
+        e = int(np.argmax(speeds))
+        if speeds[e] * factor > limits.max_end_speed_m_s * (1.0 + 1e-9):
+            factor, why = limits.max_end_speed_m_s / float(speeds[e]), f"end {e} at {speeds[e]:.3f} m/s"
+    if factor == 1.0:  # within, or over by rounding only (a policy's action at its bound): clipped
+        out = np.clip(r_dot, -bound, bound)
+        return out, [f"{name} {r:+.3f} -> {o:+.3f} (speed limit)" for name, r, o in zip(task.dof_names, r_dot, out)
+                     if r != o]
+    out = np.clip(r_dot * factor, -bound, bound)  # the clip only removes rounding
+    return out, [f"ṙ scaled by {factor:.3f} (speed limit: {why})"]
 
 
 def clip_workspace(twists: np.ndarray, ends_pos: np.ndarray, limits: SafetyLimits,
@@ -98,7 +110,7 @@ def apply_safety(task: TaskSpec, r_dot, ends_pos: np.ndarray, limits: SafetyLimi
 
     Raises ValueError for a command that must not be applied at all (wrong length, non-finite)."""
     r = check_command(task, r_dot)
-    r, reasons = clip_speeds(task, r, limits)
+    r, reasons = bound_speeds(task, r, limits)
     ends_pos = np.asarray(ends_pos, dtype=float)
     twists = end_twists(task, r)
     movable = translating_ends(task)
@@ -133,14 +145,16 @@ def restore_separation(twists: np.ndarray, ends_pos: np.ndarray, movable: tuple[
 
 
 def slow_translation(twists: np.ndarray, limits: SafetyLimits) -> tuple[np.ndarray, list[str]]:
-    """Scale both ends' translation by one factor so that no linear axis exceeds its bound.
+    """Scale both ends' translation by one factor so that no linear axis exceeds its bound, nor an end its speed.
 
     The separation guard moves velocity between axes and can push one past the speed limit; a common factor
     in [0, 1] keeps the direction, so the separation rate and each end's step into the box only shrink and
     what the guards allowed stays allowed."""
-    fastest = float(np.max(np.abs(twists[:, :3])))
-    if fastest <= limits.max_linear_m_s:
+    factor = limits.max_linear_m_s / max(float(np.max(np.abs(twists[:, :3]))), 1e-300)
+    if limits.max_end_speed_m_s is not None:
+        factor = min(factor, limits.max_end_speed_m_s / max(float(np.linalg.norm(twists[:, :3], axis=1).max()), 1e-300))
+    if factor >= 1.0:
         return twists, []
     out = twists.copy()
-    out[:, :3] *= limits.max_linear_m_s / fastest
-    return out, [f"translation scaled by {limits.max_linear_m_s / fastest:.3f} (speed limit after the separation guard)"]
+    out[:, :3] *= factor
+    return out, [f"translation scaled by {factor:.3f} (speed limit after the separation guard)"]
