@@ -13,11 +13,14 @@ from services.robot_io.ur5.config import UR5Config
 from schemas.tasks import task_spec
 
 
-def test_the_workspace_floor_is_never_below_the_table():
+def test_the_workspace_floor_is_never_below_the_table_nor_within_its_clearance():
     for rig in (twin_rig("2d"), twin_rig("3d"), real_rig(), RigLimits()):
-        assert rig.workspace_min_m[2] >= rig.table_z_m
-    with pytest.raises(ValidationError, match="below the table plane"):
+        assert rig.workspace_min_m[2] >= rig.table_z_m + rig.table_clearance_m
+    assert real_rig().table_clearance_m > 0  # a real gripper is not driven into the table
+    with pytest.raises(ValidationError, match="above the table plane"):
         RigLimits(workspace_min_m=(-0.5, -0.5, -0.01))
+    with pytest.raises(ValidationError, match="0.01 m above the table plane"):
+        RigLimits(workspace_min_m=(-0.5, -0.5, 0.005), table_clearance_m=0.01)
     with pytest.raises(ValidationError, match="not below its high corner"):
         RigLimits(workspace_min_m=(0.0, 0.0, 0.0), workspace_max_m=(1.0, -1.0, 1.0))
     with pytest.raises(ValidationError, match="extra"):
@@ -40,4 +43,4 @@ def test_the_ur5_takes_its_limits_and_separation_from_the_rig():
     robot = UR5Robot(UR5Config(limits=rig, object_length_m=0.6), task_spec("real2d"))
     assert robot.limits.max_linear_m_s == 0.03
     assert (robot.limits.min_separation_m, robot.limits.max_separation_m) == pytest.approx((0.06, 0.552))
-    assert robot.limits.workspace_min_m[2] == 0.0
+    assert robot.limits.workspace_min_m[2] == rig.table_clearance_m == 0.01  # the floor 1 cm above the table

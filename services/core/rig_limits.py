@@ -25,6 +25,8 @@ class RigLimits(BaseModel):
     model_config = ConfigDict(extra="forbid")  # a mistyped safety setting must not pass silently
 
     table_z_m: Finite = Field(0.0, description="height of the table plane, m")
+    table_clearance_m: Annotated[float, Field(ge=0, le=0.5)] = Field(
+        0.0, description="the workspace floor is at least this far above the table, m (a gripper's own height)")
     workspace_min_m: Corner = Field((-1.0, -1.0, 0.0), description="low corner of the box, x y z, m")
     workspace_max_m: Corner = Field((1.0, 1.0, 1.7), description="high corner of the box, x y z, m")
     max_linear_m_s: Annotated[float, Field(gt=0, le=1.0)] = Field(0.1, description="per linear axis, m/s")
@@ -46,9 +48,9 @@ class RigLimits(BaseModel):
         if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
             raise ValueError(f"workspace low corner {self.workspace_min_m} is not below its high corner "
                              f"{self.workspace_max_m}")
-        if self.workspace_min_m[2] < self.table_z_m:
-            raise ValueError(f"the workspace floor z = {self.workspace_min_m[2]} m is below the table plane "
-                             f"z = {self.table_z_m} m")
+        if self.workspace_min_m[2] < self.table_z_m + self.table_clearance_m - 1e-12:
+            raise ValueError(f"the workspace floor z = {self.workspace_min_m[2]} m is less than "
+                             f"{self.table_clearance_m} m above the table plane z = {self.table_z_m} m")
         if self.min_separation_ratio >= self.max_separation_ratio:
             raise ValueError("min_separation_ratio must be below max_separation_ratio")
         return self
@@ -67,8 +69,8 @@ def twin_rig(task: str) -> RigLimits:
 
 def real_rig() -> RigLimits:
     """A real arm over a table: slow, and a box over the table."""
-    return RigLimits(max_linear_m_s=0.05, max_angular_rad_s=0.5, max_end_speed_m_s=0.05,
-                     workspace_min_m=(-0.5, -0.5, 0.0), workspace_max_m=(0.5, 0.5, 0.4))
+    return RigLimits(max_linear_m_s=0.05, max_angular_rad_s=0.5, max_end_speed_m_s=0.05, table_clearance_m=0.01,
+                     workspace_min_m=(-0.5, -0.5, 0.01), workspace_max_m=(0.5, 0.5, 0.4))
 
 
 class SafetyLimits(BaseModel):
