@@ -39,3 +39,14 @@ for task in 2d 3d real2d; do
   .venv/bin/dlo eval --task $task --method ours --goals results/tuning/goals-$task.json --sequence --quiet \
     --out ${t}2/sequence-$task-ours
 done
+# 3D refusals in the law (issue 28, services/tuned.py SPATIAL_LIMITS): chosen on two short, stiff, curved objects
+# outside the training ranges, drawn for it (ood-5149, ood-5038; the reported ones are ood-1000 to 1002),
+# 40 goals each in sequence; the "blocked-only" runs are the setting before (refused directions only blocked).
+for o in ood-5149 ood-5038; do
+  [ -f results/tuning/goals-3d-$o.json ] || .venv/bin/dlo goals make --task 3d --dlo $o --count 40 --seed 21 \
+    --out results/tuning/goals-3d-$o.json
+  .venv/bin/dlo eval --task 3d --method ours --goals results/tuning/goals-3d-$o.json --sequence --quiet \
+    --out results/tuning/3d-sequence-$o
+  .venv/bin/dlo eval --task 3d --method ours --goals results/tuning/goals-3d-$o.json --sequence --quiet \
+    --config results/tuning/3d-refusals-blocked-only.json --out results/tuning/3d-sequence-$o-blocked-only
+done

@@ -40,9 +40,9 @@ SPATIAL_LIMITS = {"twist": {"enabled": True}, "stretch": {"enabled": True}, "app
 sequence; results/tuning/README.md): eq. 13 neither winds the object past 2.5 rad of twist nor stretches it
 past the rig's separation, the approach unwinds it and opens any goal over 50 cm away, and no recovery starts
 with under 6 s of the budget left. Refused directions are limits in the law (chosen on ood-5149 and ood-5038,
-40 goals each in sequence: 29 -> 37 and 40 of 40; short stiff objects load the twin's end-0 grip to its
-limit, and eq. 13 solved again without the refused direction keeps making progress where losing its share
-stalled)."""
+40 goals each in sequence, results/tuning/3d-sequence-ood-*: 29 -> 37 and 38 -> 40 of 40; short stiff objects
+load the twin's end-0 grip to its limit, and eq. 13 solved again without the refused direction keeps making
+progress where losing its share stalled)."""
 
 
 def online_settings(task: str) -> dict:
