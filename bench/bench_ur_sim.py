@@ -97,7 +97,7 @@ def main() -> int:
         try:
             rates = rates_during_goal(hosts, goals, env)
             home = dlo("robot", "home", env=env)
-            print(f"  home: {home.stdout.strip() or home.stderr.strip()}")
+            print(f"  home (exit {home.returncode}): {(home.stdout + home.stderr).strip()}")
             latencies = command_latencies_ms(hosts[0], env, args.trials)
         finally:
             dlo("down", "--run-dir", str(run_dir), env=env)
@@ -110,6 +110,7 @@ def main() -> int:
     print(f"command put -> arm moving ({len(latencies)} trials): p50 {p50:.1f} ms, p99 {p99:.1f} ms, max "
           f"{max(latencies):.1f} ms; target p99 <= {LATENCY_P99_MS:g} ms: ratio {p99 / LATENCY_P99_MS:.2f}, "
           f"{verdict(p99 <= LATENCY_P99_MS)}")
+    print(f"  the slowest five: {', '.join(f'{v:.1f}' for v in sorted(latencies)[-5:])} ms")
     return 0 if slowest >= 0.99 * RATE_HZ and p99 <= LATENCY_P99_MS else 1
 
 
