@@ -6,6 +6,9 @@ UR5 backend through the installed ur-rtde, the twin playing the object):
   latency:  a VelocityCommand put on the bus -> the stand-in's arm starts moving (speedL through ur-rtde,
             integrated by the stand-in), both on this machine's monotonic clock; p50 and p99, target p99 <=
             120 ms (robot_io applies the newest command at its next 10 Hz step: up to 100 ms, then RTDE)
+  faults:   a goal under way, then a protective stop, remote control lost, the RTDE connection cut: the time
+            from the fault to the stand-in's arm still, target <= 300 ms each; after each the clear (or the
+            safety role's unlock) and home
 
     .venv/bin/python bench/bench_ur_sim.py [--trials 40]
 """
@@ -76,6 +79,32 @@ def command_latencies_ms(host: str, env: dict, trials: int) -> list[float]:
     return out
 
 
+FAULTS = (("protective-stop", ("protective-stop", "bench"), ("robot", "unlock", "--operator", "bench")),
+          ("remote control lost", ("remote-control", "off"), ("robot", "clear")),
+          ("RTDE connection cut", ("drop-connections", "rtde"), ("robot", "clear")))
+STOP_WITHIN_S = 0.3
+
+
+def fault_stop_times_s(host: str, goals: Path, env: dict) -> list[tuple[str, float]]:
+    """(fault, seconds from it to the arm still) for each of FAULTS, a goal under way each time."""
+    out = []
+    for k, (name, fault, recover) in enumerate(FAULTS):
+        dlo("robot", "home", env=env)
+        sent = dlo("goal", "send", str(goals), "--index", "0", "--goal-id", f"bench-fault-{k}", env=env)
+        if sent.returncode != 0 or not wait_until(lambda: send_fault(host, "status")["tcp_speed_m_s"] > 0.005, 20.0):
+            raise RuntimeError(f"{name}: the arm never moved: {sent.stdout + sent.stderr}")
+        t_fault = time.monotonic()
+        send_fault(host, *fault)
+        if not wait_until(lambda: not send_fault(host, "status")["moving"], 2.0):
+            raise RuntimeError(f"{name}: the arm still moves 2 s after the fault")
+        out.append((name, send_fault(host, "status")["stopped_moving_mono_s"] - t_fault))
+        if fault[0] == "remote-control":
+            send_fault(host, "remote-control", "on")
+        if not wait_until(lambda: dlo(*recover, env=env).returncode == 0, 30.0, poll_s=1.0):
+            raise RuntimeError(f"{name}: `dlo {' '.join(recover)}` did not succeed within 30 s")
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=40)
@@ -99,6 +128,7 @@ def main() -> int:
             home = dlo("robot", "home", env=env)
             print(f"  home (exit {home.returncode}): {(home.stdout + home.stderr).strip()}")
             latencies = command_latencies_ms(hosts[0], env, args.trials)
+            stops = fault_stop_times_s(hosts[0], goals, env)
         finally:
             dlo("down", "--run-dir", str(run_dir), env=env)
     slowest = min(r for r, _ in rates)
@@ -111,7 +141,11 @@ def main() -> int:
           f"{max(latencies):.1f} ms; target p99 <= {LATENCY_P99_MS:g} ms: ratio {p99 / LATENCY_P99_MS:.2f}, "
           f"{verdict(p99 <= LATENCY_P99_MS)}")
     print(f"  the slowest five: {', '.join(f'{v:.1f}' for v in sorted(latencies)[-5:])} ms")
-    return 0 if slowest >= 0.99 * RATE_HZ and p99 <= LATENCY_P99_MS else 1
+    for name, stop_s in stops:
+        print(f"{name}: the arm still {1000 * stop_s:.0f} ms after the fault, target {1000 * STOP_WITHIN_S:.0f} ms: "
+              f"ratio {stop_s / STOP_WITHIN_S:.2f}, {verdict(stop_s <= STOP_WITHIN_S)}")
+    stops_met = all(stop_s <= STOP_WITHIN_S for _, stop_s in stops)
+    return 0 if slowest >= 0.99 * RATE_HZ and p99 <= LATENCY_P99_MS and stops_met else 1
 
 
 if __name__ == "__main__":
