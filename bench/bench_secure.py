@@ -33,13 +33,13 @@ import zenoh
 from common import free_port, percentile, spawn, stop, verdict, wait_for_port
 from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, GoalShape
+from schemas.paper import CONTROL_PERIOD_S
 from services.bus import Bus, BusConfig
 from services.bus.config import role_config_file
 from services.bus.credentials import make_credentials
 
 RIG = "sim"
 TARGET_RATIO = 1.10
-PERIOD_S = 0.1
 ENDS = [[-0.25, 0.0, 0.0], [0.25, 0.0, 0.0]]
 QUATS = [[0.0, 0.0, 0.0, 1.0]] * 2
 FEATURES = [[-0.25 + 0.5 * (k + 1) / 9, 0.0] for k in range(8)]
@@ -138,7 +138,7 @@ def run(ticks: int, work: Path) -> dict[str, list[float]]:
                "secure": BusConfig.from_file(role_config_file(creds, "robot_io"), rig=RIG)}
     echoes = {"plain": configs["plain"], "secure": BusConfig.from_file(role_config_file(creds, "controller"))}
     operators = {"plain": client, "secure": role("operator")}
-    budget_s = ticks * PERIOD_S + 30
+    budget_s = ticks * CONTROL_PERIOD_S + 30
     goal = GoalShape(goal_id="bench", positions=[[x, y + 0.1] for x, y in FEATURES], time_budget_s=budget_s)
     (work / "goal.json").write_text(goal.model_dump_json())
     with contextlib.ExitStack() as es:
@@ -161,7 +161,7 @@ def run(ticks: int, work: Path) -> dict[str, list[float]]:
             """Each stack at 10 Hz, half a period apart: neither loop competes with the other for the CPU."""
             t0, k = time.monotonic(), 0
             order = list(plants.values())
-            while not stop_ticks.wait(max(0.0, t0 + k * PERIOD_S / 2 - time.monotonic())):
+            while not stop_ticks.wait(max(0.0, t0 + k * CONTROL_PERIOD_S / 2 - time.monotonic())):
                 order[k % 2].tick(k // 2)
                 k += 1
 

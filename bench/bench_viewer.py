@@ -29,9 +29,9 @@ from pathlib import Path
 import zenoh
 
 from common import ROOT, free_port, percentile, verdict
+from schemas.paper import CONTROL_PERIOD_S
 from services.bus.config import role_config_file
 
-PERIOD_S = 0.1
 TARGET_JITTER_S = 0.001
 FRAME_BYTES = 400_000
 
@@ -71,7 +71,7 @@ def frames(session: zenoh.Session, stop: threading.Event) -> None:
     """Camera-sized frames at 10 Hz until `stop`, dropped under congestion as robot_io's camera frames are."""
     pub = session.declare_publisher("dlo/sim/camera/frame", congestion_control=zenoh.CongestionControl.DROP)
     junk = b"x" * FRAME_BYTES
-    while not stop.wait(PERIOD_S):
+    while not stop.wait(CONTROL_PERIOD_S):
         pub.put(junk)
     pub.undeclare()
 
@@ -116,7 +116,8 @@ def one_goal(work: Path, goals: Path, goal_id: str, sleeping_viewer: bool) -> di
     periods = [b - a for a, b in zip(arrivals, arrivals[1:])]
     sent = [(b - a) * 1e-9 for a, b in zip(stamps, stamps[1:])]
     return {"reached": waited.returncode == 0, "outcome": waited.stdout.strip() or waited.stderr.strip(),
-            "jitter": [abs(p - PERIOD_S) for p in periods], "sent_jitter": [abs(p - PERIOD_S) for p in sent],
+            "jitter": [abs(p - CONTROL_PERIOD_S) for p in periods],
+            "sent_jitter": [abs(p - CONTROL_PERIOD_S) for p in sent],
             "commands": len(arrivals),
             "holds": sum(s["command_seq"] is None for s in during[:last]), "viewer_slept": bool(slept)}
 
