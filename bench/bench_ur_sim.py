@@ -6,9 +6,10 @@ UR5 backend through the installed ur-rtde, the twin playing the object):
   latency:  a VelocityCommand put on the bus -> the stand-in's arm starts moving (speedL through ur-rtde,
             integrated by the stand-in), both on this machine's monotonic clock; p50 and p99, target p99 <=
             120 ms (robot_io applies the newest command at its next 10 Hz step: up to 100 ms, then RTDE)
-  faults:   a goal under way, then a protective stop, remote control lost, the RTDE connection cut: the time
-            from the fault to the stand-in's arm still, target <= 300 ms each; after each the clear (or the
-            safety role's unlock) and home
+  faults:   a goal under way, then a protective stop, remote control lost, the RTDE connection cut, kill -9
+            of the controller: the time from the fault to the stand-in's arm still, target <= 300 ms each;
+            after each the clear (or the safety role's unlock, or the controller's restart) and home. (kill -9
+            of robot_io ends the stack: tests/test_ur_sim_faults.py times that one.)
 
     .venv/bin/python bench/bench_ur_sim.py [--trials 40]
 """
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -34,6 +36,7 @@ from ur_sim_stand_in import random_loopback  # noqa: E402
 from schemas.keys import ROBOT_COMMAND  # noqa: E402
 from schemas.messages import VelocityCommand  # noqa: E402
 from services.bus import Bus, BusConfig  # noqa: E402
+from services.launcher.supervisor import read_state  # noqa: E402
 from services.ur_sim.server import send_fault  # noqa: E402
 
 RATE_HZ, LATENCY_P99_MS = 500.0, 120.0
@@ -81,12 +84,18 @@ def command_latencies_ms(host: str, env: dict, trials: int) -> list[float]:
 
 FAULTS = (("protective-stop", ("protective-stop", "bench"), ("robot", "unlock", "--operator", "bench")),
           ("remote control lost", ("remote-control", "off"), ("robot", "clear")),
-          ("RTDE connection cut", ("drop-connections", "rtde"), ("robot", "clear")))
+          ("RTDE connection cut", ("drop-connections", "rtde"), ("robot", "clear")),
+          ("kill -9 of the controller", None, None))
 STOP_WITHIN_S = 0.3
 
 
-def fault_stop_times_s(host: str, goals: Path, env: dict) -> list[tuple[str, float]]:
-    """(fault, seconds from it to the arm still) for each of FAULTS, a goal under way each time."""
+def controller(run_dir: Path) -> dict:
+    return read_state(run_dir)["services"]["controller"]
+
+
+def fault_stop_times_s(host: str, goals: Path, env: dict, run_dir: Path) -> list[tuple[str, float]]:
+    """(fault, seconds from it to the arm still) for each of FAULTS, a goal under way each time (a fault of
+    None: kill -9 of the controller, which the supervisor starts again)."""
     out = []
     for k, (name, fault, recover) in enumerate(FAULTS):
         dlo("robot", "home", env=env)
@@ -94,10 +103,17 @@ def fault_stop_times_s(host: str, goals: Path, env: dict) -> list[tuple[str, flo
         if sent.returncode != 0 or not wait_until(lambda: send_fault(host, "status")["tcp_speed_m_s"] > 0.005, 20.0):
             raise RuntimeError(f"{name}: the arm never moved: {sent.stdout + sent.stderr}")
         t_fault = time.monotonic()
-        send_fault(host, *fault)
+        if fault is None:
+            os.kill(controller(run_dir)["pid"], signal.SIGKILL)
+        else:
+            send_fault(host, *fault)
         if not wait_until(lambda: not send_fault(host, "status")["moving"], 2.0):
             raise RuntimeError(f"{name}: the arm still moves 2 s after the fault")
         out.append((name, send_fault(host, "status")["stopped_moving_mono_s"] - t_fault))
+        if fault is None:
+            if not wait_until(lambda: controller(run_dir)["state"] == "running", 30.0, poll_s=0.5):
+                raise RuntimeError(f"{name}: the controller was not running again within 30 s")
+            continue
         if fault[0] == "remote-control":
             send_fault(host, "remote-control", "on")
         if not wait_until(lambda: dlo(*recover, env=env).returncode == 0, 30.0, poll_s=1.0):
@@ -128,7 +144,7 @@ def main() -> int:
             home = dlo("robot", "home", env=env)
             print(f"  home (exit {home.returncode}): {(home.stdout + home.stderr).strip()}")
             latencies = command_latencies_ms(hosts[0], env, args.trials)
-            stops = fault_stop_times_s(hosts[0], goals, env)
+            stops = fault_stop_times_s(hosts[0], goals, env, run_dir)
         finally:
             dlo("down", "--run-dir", str(run_dir), env=env)
     slowest = min(r for r, _ in rates)
