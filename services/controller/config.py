@@ -124,6 +124,7 @@ def within_robot(cfg: ControllerConfig, limits: SafetyLimits | None) -> Controll
     limits, and, unless `cfg` sets a workspace, the robot's box for goals. None (not known): `cfg` itself."""
     if limits is None:
         return cfg
+
     def slower(bounds):
         return bounds.model_copy(update={"max_linear_m_s": min(bounds.max_linear_m_s, limits.max_linear_m_s),
                                          "max_angular_rad_s": min(bounds.max_angular_rad_s, limits.max_angular_rad_s)})

@@ -133,8 +133,8 @@ class ControllerService:
                 return
             self.log.info("robot_io's limits: %s", self.robot_limits)
 
-    def object_limits(self, cfg: ControllerConfig | None = None) -> ObjectLimits:
-        cfg = cfg or self.cfg
+    def object_limits(self, cfg: ControllerConfig) -> ObjectLimits:
+        """What a goal is validated against: the features and length seen, `cfg`'s workspace (the goal's)."""
         f, s = self.features.value, self.state.value
         m = len(f.positions) if f is not None and f.valid else self.cfg.features_m
         length = self.cfg.dlo_length_m

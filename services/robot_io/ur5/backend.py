@@ -500,7 +500,7 @@ class UR5Robot(Robot):
         self._deliver_notices()
         return True, "; ".join(done + [f"cleared (was: {why or 'no fault'}); moves again on the next command"])
 
-    def unlock_protective_stop(self, by: str) -> tuple[bool, str]:
+    def unlock_protective_stop(self, operator: str) -> tuple[bool, str]:
         """Unlock the arms' protective stops through the dashboard server, then clear: (True, what was done),
         else (False, why not). Refused, with nothing sent, until `unlock_after_s` after each stop."""
         down = self._down()
@@ -521,8 +521,8 @@ class UR5Robot(Robot):
         try:
             for arm in stopped:
                 self._driver.unlock_protective_stop(arm.host, self.config.connect_timeout_s)
-                done.append(f"{arm.host}: protective stop unlocked by {by}")
-                log.warning("%s: protective stop unlocked by %s", arm.host, by)
+                done.append(f"{arm.host}: protective stop unlocked by {operator}")
+                log.warning("%s: protective stop unlocked by %s", arm.host, operator)
                 _wait_until(lambda: not arm.receive.isProtectiveStopped(), self.config.unlock_wait_s)
         except Exception as e:  # noqa: BLE001 - the reason goes back; the fault stays latched
             return False, "; ".join(done + [f"unlocking failed: {type(e).__name__}: {e}"])

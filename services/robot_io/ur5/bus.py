@@ -14,7 +14,7 @@ log = logging.getLogger("dlo.ur5")
 
 def serve_faults(robot, bus: Bus) -> None:
     """`robot` has `name`, `fault`, `on_fault(listener)`, `clear_fault() -> (ok, detail)` and
-    `unlock_protective_stop(by) -> (ok, detail)` (UR5Robot)."""
+    `unlock_protective_stop(operator) -> (ok, detail)` (UR5Robot)."""
     pub = bus.publisher(ROBOT_FAULT)
 
     def publish(fault: str, detail: str = "") -> None:
@@ -33,7 +33,7 @@ def serve_faults(robot, bus: Bus) -> None:
         if isinstance(request, Invalid):
             return reply(f"bad unlock request: {request.error}")
         log.warning("protective-stop unlock requested by %s", request.operator)
-        ok, detail = robot.unlock_protective_stop(request.operator)
+        _, detail = robot.unlock_protective_stop(request.operator)
         publish(robot.fault, f"unlock requested by {request.operator}: {detail}")
         return reply(detail)
 
