@@ -27,20 +27,19 @@ from pydantic import ValidationError
 from schemas import keys
 from schemas.keys import health_key
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
-                              GoalResponse, GoalShape, JacobianReply, RobotRequest, ServiceHealth, TickInputs,
+                              GoalResponse, GoalShape, RobotRequest, ServiceHealth, TickInputs,
                               VelocityCommand)
 from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
 from services.bus.typed import Invalid, Latest, decode
-from services.controller.config import ControllerConfig, within_robot
+from services.controller.config import ControllerConfig
+from services.controller.goal_run import GoalRun, NoCommand, start_goal
 from services.core.rig_limits import SafetyLimits
 from services.core.bounds import is_safe_command
-from services.controller.scoring import GoalScore, task_error_norm
-from services.controller.step import GoalStepper, Sample, sample_of
+from services.controller.step import Sample, sample_of
 from services.controller.pairing import SentCommands, StateHistory
 from services.rate_limit import RateLimit
-from services.controller.validation import (GoalRejected, ObjectLimits, ValidGoal, goal_id_of, observed_length_m,
-                                            parse_goal, validate_goal)
+from services.controller.validation import GoalRejected, goal_id_of, observed_length_m, parse_goal
 
 
 ROBOT_IO_GRACE_S = 1.0
@@ -64,11 +63,10 @@ class Observation:
 
 @dataclass
 class Run:
-    """A goal being executed."""
+    """A goal being executed: its pure core (shared with the eval harness and the replay's re-run) and the
+    service's bookkeeping around it."""
 
-    goal: ValidGoal
-    score: GoalScore
-    stepper: GoalStepper  # the per-tick decisions (shared with the eval harness); holds the previous sample
+    core: GoalRun
     accepted_mono_s: float
     start_time_s: float | None = None  # in the goal's clock (sim time in sim clock), set at the first tick
     last_time_s: float = 0.0
@@ -133,15 +131,15 @@ class ControllerService:
                 return
             self.log.info("robot_io's limits: %s", self.robot_limits)
 
-    def object_limits(self, cfg: ControllerConfig) -> ObjectLimits:
-        """What a goal is validated against: the features and length seen, `cfg`'s workspace (the goal's)."""
+    def object_seen(self) -> tuple[int, float | None]:
+        """What a goal is validated against: the number of features seen and the object's length, m (the
+        configured one, else the one observed; None: not known)."""
         f, s = self.features.value, self.state.value
         m = len(f.positions) if f is not None and f.valid else self.cfg.features_m
         length = self.cfg.dlo_length_m
         if length is None and f is not None and f.valid and s is not None:
             length = observed_length_m(np.asarray(s.ends_pos), np.asarray(f.positions))
-        lo, hi = cfg.workspace()
-        return ObjectLimits(m=m, l=self.spec.l, length_m=length, workspace_min_m=lo, workspace_max_m=hi)
+        return m, length
 
     def _on_bad_goal(self, bad: Invalid) -> None:
         if self._flooded(""):
@@ -174,19 +172,16 @@ class ControllerService:
         if self._flooded(goal.goal_id):
             return
         robot = self.robot_limits
-        cfg = within_robot(self.cfg, robot)
         try:
-            limits = self.object_limits(cfg)
-            valid = validate_goal(goal, limits)
+            core = start_goal(self.cfg, goal, *self.object_seen(), robot)
         except GoalRejected as e:
             self._reject(goal.goal_id, str(e))
             return
+        valid, limits = core.goal, core.limits
         with self._lock:
             if self.run is not None:
                 self._finish(False, f"preempted by goal {goal.goal_id!r}", phase="cancelled", result="preempted")
-            score = cfg.goal_score(valid.tolerance_m, valid.time_budget_s)
-            stepper = GoalStepper(self.spec, cfg, valid, m=limits.m, length_m=limits.length_m)
-            self.run = Run(valid, score, stepper, time.monotonic())
+            self.run = Run(core, time.monotonic())
             self.phase, self.reason, self.last_error_m = "running", "", None
             self._respond(GoalResponse(goal_id=goal.goal_id, accepted=True,
                                        reason=f"{len(valid.targets)} targets, tolerance {valid.tolerance_m:g} m, "
@@ -201,8 +196,8 @@ class ControllerService:
             run = self.run
             if run is None:
                 self.log.info("cancel ignored: no goal runs")
-            elif cancel.goal_id not in ("", run.goal.goal_id):
-                self.log.info("cancel for %r ignored: goal %r runs", cancel.goal_id, run.goal.goal_id)
+            elif cancel.goal_id not in ("", run.core.goal.goal_id):
+                self.log.info("cancel for %r ignored: goal %r runs", cancel.goal_id, run.core.goal.goal_id)
             else:
                 self._finish(False, "cancelled by the operator", phase="cancelled", result="cancelled")
         self._wake.set()
@@ -234,20 +229,20 @@ class ControllerService:
             return
         run.ended = True
         self.run = None
-        score = run.score
+        score = run.core.score
         elapsed = (run.last_time_s - run.start_time_s) if run.start_time_s is not None else 0.0
         if self.cfg.clock == "wall":
             elapsed = time.monotonic() - run.accepted_mono_s
-        outcome = GoalOutcome(goal_id=run.goal.goal_id, success=success, final_error_m=score.last_error_m,
+        outcome = GoalOutcome(goal_id=run.core.goal.goal_id, success=success, final_error_m=score.last_error_m,
                               task_time_s=score.first_under_s, elapsed_s=max(0.0, elapsed), reason=reason[:1000],
-                              result=result or ("succeeded" if success else "failed"), stage=run.stepper.stage,
-                              recoveries=run.stepper.recoveries)
+                              result=result or ("succeeded" if success else "failed"), stage=run.core.stepper.stage,
+                              recoveries=run.core.stepper.recoveries)
         self.last_outcome = outcome
         self.phase = phase or ("succeeded" if success else "failed")
         self.reason = reason
         self._stop_now = True
         self.outcome_pub.put(outcome)
-        self.log.info("goal %r %s: %s", run.goal.goal_id, self.phase, reason)
+        self.log.info("goal %r %s: %s", run.core.goal.goal_id, self.phase, reason)
 
     # -- the loop --------------------------------------------------------------------------------------------
 
@@ -360,14 +355,14 @@ class ControllerService:
                 return
             if run.holding_since_mono_s is None:
                 run.holding_since_mono_s = start
-                self.log.warning("holding goal %r: %s", run.goal.goal_id, reason)
+                self.log.warning("holding goal %r: %s", run.core.goal.goal_id, reason)
             run.hold_reason = reason
-            run.stepper.forget()  # the next transition would span a gap
+            run.core.forget()  # the next transition would span a gap
             self.phase, self.reason = "holding", reason
             if start - run.holding_since_mono_s > self.cfg.give_up_after_s:
                 self._finish(False, f"could not act for {self.cfg.give_up_after_s:g} s: {reason}")
         if self.cfg.clock == "wall":
-            self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
+            self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id)
         self._publish_status(start, None, inputs)
 
     def _act(self, run: Run, obs: Observation, start: float) -> None:
@@ -387,29 +382,29 @@ class ControllerService:
                 if self.run is run:
                     self._finish(False, str(a))
             if self.cfg.clock == "wall":
-                self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
+                self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id)
                 self._stop_now = False
             self._publish_status(start, None, run.inputs)
             return
         with self._lock:
             if self.run is not run:  # replaced or cancelled meanwhile: its command must not go out
                 return
-            if run.score.ended:
-                self._finish(run.score.success, run.score.verdict())
+            if run.core.ended:
+                self._finish(run.core.score.success, run.core.score.verdict())
                 r_dot = None
             else:
                 if run.holding_since_mono_s is not None:
-                    self.log.info("goal %r resumes", run.goal.goal_id)
+                    self.log.info("goal %r resumes", run.core.goal.goal_id)
                 run.holding_since_mono_s, run.hold_reason = None, ""
                 self.phase, self.reason = "running", ""
-                run.stepper.accept(sample)
+                run.core.accept(sample)
         if r_dot is not None:
-            self._publish_command(r_dot, run.goal.goal_id, run.inputs)
+            self._publish_command(r_dot, run.core.goal.goal_id, run.inputs)
             run.inputs["command_seq"] = self.seq
             if self.cfg.clock == "sim":
                 self._pending_seq = self.seq
         elif self.cfg.clock == "wall":
-            self._publish_command(np.zeros(self.spec.n), run.goal.goal_id)
+            self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id)
             self._stop_now = False
         self._publish_status(start, time.monotonic() - obs.received_mono_s, run.inputs)
 
@@ -421,7 +416,7 @@ class ControllerService:
         if not feats.valid:
             raise Hold(f"features not usable: {feats.reason or 'no reason given'}")
         x = np.asarray(feats.positions, dtype=float)
-        goal = run.goal
+        goal = run.core.goal
         if x.ndim != 2 or x.shape[1] != self.spec.l or max(goal.targets) >= len(x):
             raise Hold(f"features have shape {x.shape}; the goal needs {max(goal.targets) + 1}+ rows of {self.spec.l}")
         now_s = self._goal_clock(obs)
@@ -429,14 +424,14 @@ class ControllerService:
             run.start_time_s = now_s
         run.last_time_s = now_s
         sample = sample_of(obs.state, obs.features, x, self.cfg, self.sent.applied_by(obs.state))
-        run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": now_s - run.start_time_s,
+        goal_time_s = now_s - run.start_time_s
+        run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": goal_time_s,
                       "reached": "scored"}
-        err = task_error_norm(run.stepper.task_error(sample))
-        self.last_error_m = err
-        run.score.observe(now_s - run.start_time_s, err)
-        if run.score.ended:
+        ended = run.core.observe(goal_time_s, sample.positions)
+        self.last_error_m = run.core.error_m
+        if ended:
             return None, sample
-        request = run.stepper.request(sample, goal.goal_id)
+        request = run.core.request(sample)
         request.tick = self.tick_count + 1  # this tick's status will carry that number
         run.inputs["reached"] = "queried"
         reply = self.bus.query(keys.JACOBIAN, request, timeout_s=self.cfg.query_timeout_s)
@@ -445,19 +440,15 @@ class ControllerService:
                        "(is `dlo estimator` running?)")
         if isinstance(reply, Invalid):
             raise Hold(f"estimator: bad reply: {reply.error}")
-        if not isinstance(reply, JacobianReply) or not reply.ok:
-            raise Hold(f"estimator refused the request: {getattr(reply, 'error', '')}")
         try:
-            r_dot = run.stepper.command(sample, np.asarray(reply.jacobian, dtype=float), now_s - run.start_time_s)
-        except ValueError as e:
-            raise Hold(f"control law: {e}") from None
+            r_dot = run.core.decide(sample, reply, goal_time_s)
+        except NoCommand as e:
+            raise Hold(str(e)) from None
         run.inputs["reached"] = "commanded"
-        if not is_safe_command(r_dot, self.bounds):
-            raise Hold("control law produced an unsafe command; holding still")
-        if run.stepper.stage != run.logged_stage:
-            run.logged_stage = run.stepper.stage
+        if run.core.stepper.stage != run.logged_stage:
+            run.logged_stage = run.core.stepper.stage
             self.log.info("goal %r: %s%s", goal.goal_id, run.logged_stage,
-                          f" ({run.stepper.stage_reason})" if run.stepper.stage_reason else "")
+                          f" ({run.core.stepper.stage_reason})" if run.core.stepper.stage_reason else "")
         return r_dot, sample
 
     def _goal_clock(self, obs: Observation) -> float:
@@ -496,8 +487,8 @@ class ControllerService:
                 elapsed = (run.last_time_s - run.start_time_s) if (run.start_time_s is not None and self.cfg.clock == "sim") \
                     else time.monotonic() - run.accepted_mono_s
             status = ControllerStatus(
-                stage=run.stepper.stage if run else "", stage_reason=run.stepper.stage_reason[:1000] if run else "",
-                phase=self.phase, goal_id=run.goal.goal_id if run else (self.last_outcome.goal_id if self.last_outcome else ""),
+                stage=run.core.stepper.stage if run else "", stage_reason=run.core.stepper.stage_reason[:1000] if run else "",
+                phase=self.phase, goal_id=run.core.goal.goal_id if run else (self.last_outcome.goal_id if self.last_outcome else ""),
                 task_error_m=self.last_error_m, elapsed_s=max(0.0, elapsed), tick=self.tick_count,
                 tick_period_s=period, tick_latency_s=latency_s, reason=self.reason[:1000],
                 last_outcome=self.last_outcome, last_response=self.last_response,

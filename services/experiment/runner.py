@@ -1,7 +1,8 @@
 """The in-process episode runner: one goal of a goals file, from the straight start, for the time budget.
 
 Each tick does what the services do in sim clock, with the same code: the twin's state becomes a
-`Sample`, the controller's `GoalStepper` builds the estimator request and the command, and the
+`Sample`, the controller's goal core (`start_goal`, `GoalRun`) scores it and builds the estimator request
+and the command, and the
 estimator's `JacobianServer` (the bus service's core) answers it; only the bus is left out. With
 `features="vision"` the Sample's positions come from the twin's camera through `dlo vision`'s pipeline
 (services/experiment/vision_loop.py, the prediction x̂ = x + Ĵ ṙ Δt from the last reply); a frame without
@@ -22,10 +23,10 @@ from typing import Callable, Iterable
 import numpy as np
 
 from schemas.tasks import task_spec
-from services.controller.config import within_robot
-from services.controller.scoring import GoalScore, score_trajectory, target_error, task_error_norm
-from services.controller.step import GoalStepper, Sample
-from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
+from services.controller.goal_run import GoalRun, NoCommand, start_goal
+from services.controller.scoring import score_trajectory
+from services.controller.step import Sample
+from services.controller.validation import GoalRejected
 from services.experiment.config import END_TO_END, EvalConfig
 from services.experiment.realism import DelayLine, seen_features
 from services.core.pose_servo import pose_velocity
@@ -132,22 +133,19 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     robot = cached_twin(cfg.task, gf.object, gf.m, physics)
     if from_start:
         robot.reset()
-    controller = within_robot(cfg.controller, robot.limits)  # as the service holds a goal within robot_io's
-    lo, hi = controller.workspace()
-    limits = ObjectLimits(m=gf.m, l=spec.l, length_m=gf.object.length_m, workspace_min_m=lo, workspace_max_m=hi)
     goal_msg = gf.goal_message(index, goal_id=goal_id, tolerance_m=cfg.tolerance_m, time_budget_s=cfg.time_budget_s)
     case: dict = {"index": index, "goal_id": goal_id, "method": cfg.method, "task": cfg.task}
-    try:
-        goal = validate_goal(goal_msg, limits)
+    try:  # as the service starts a goal, held within the twin's limits; scored over the whole budget (the paper's)
+        run = start_goal(cfg.controller.model_copy(update={"stop_when": "budget"}), goal_msg, gf.m,
+                         gf.object.length_m, robot.limits)
     except GoalRejected as e:
         return {**case, "success": False, "reason": f"goal rejected: {e}", "errors_m": [], "final_error_m": None,
                 "task_time_s": None, "wall_s": time.perf_counter() - wall0}
+    goal, stepper = run.goal, run.stepper
     goal_rec = gf.goals[index]
-    stepper = GoalStepper(spec, controller, goal, m=gf.m, length_m=gf.object.length_m)
     end_to_end = cfg.method in END_TO_END
     source = case_controller(cfg, goal, gf.m, gf.object.length_m, index) if end_to_end else jacobian_source(cfg, gf.m)
     command_s: list[float] = []
-    score = GoalScore(tolerance_m=goal.tolerance_m, time_budget_s=goal.time_budget_s, stop_when="budget")
     applied = np.zeros(spec.n)
     times, errors = [], []
     counts = {"undone_steps": 0, "clipped_steps": 0, "updates": 0}
@@ -167,11 +165,10 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     while True:
         st = robot.get_state()
         elapsed = round(st.sim_time_s - t0, 9)  # sums of 0.1 s steps: no 4.6999… in the records
-        err = task_error_norm(target_error(st.features, goal.desired, goal.targets))  # scored on the true shape
-        score.observe(elapsed, err)
+        ended = run.observe(elapsed, st.features)  # scored on the true shape
         times.append(elapsed)
-        errors.append(err)
-        if score.ended:
+        errors.append(run.error_m)
+        if ended:
             break
         seen = seen_features(st.features, realism.feature_noise_m, rng)
         if eyes is not None:
@@ -180,7 +177,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
             counts["vision_frames"] += 1
             if not view.valid:  # the controller holds: zero velocity for the tick, no transition across it
                 counts["vision_held_steps"] += 1
-                stepper.forget()
+                run.forget()
                 commanded = delay.push(np.zeros(spec.n))
                 applied = robot.send_action(commanded, period).r_dot
                 step += 1
@@ -195,8 +192,8 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
             if end_to_end:
                 r_dot = source.command(sample)
             else:
-                r_dot = _command(cfg, spec, stepper, source, sample, elapsed, goal_id, goal_rec, counts, reply_holder)
-        except RuntimeError as e:  # the service would hold and never step again: the case ends here
+                r_dot = _command(cfg, spec, run, source, sample, elapsed, goal_rec, counts, reply_holder)
+        except NoCommand as e:  # the service would hold and never step again: the case ends here
             reason = str(e)
             break
         command_s.append(time.perf_counter() - tick0)
@@ -212,7 +209,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         applied = act.r_dot
         counts["clipped_steps"] += bool(act.clipped)
         counts["undone_steps"] += any(r.startswith("step undone") for r in act.reasons)
-        stepper.accept(sample)
+        run.accept(sample)
         step += 1
     t, e = np.array(times), np.array(errors)
     result = score_trajectory(t, e, goal.tolerance_m, goal.time_budget_s)
@@ -235,7 +232,7 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
         "refused_steps": stepper.refusals,
         "probe_end_s": probe_end_s,
         **counts,
-        "reason": reason or score.verdict(),
+        "reason": reason or run.score.verdict(),
         "final_positions": np.round(final, 5).tolist(),
         "final_ends_pos": np.round(st.ends_pos, 5).tolist(),
         "period_s": period,
@@ -249,24 +246,20 @@ def run_case(cfg: EvalConfig, gf: GoalsFile, index: int, goal_id: str | None = N
     return case
 
 
-def _command(cfg, spec, stepper: GoalStepper, source, sample: Sample, elapsed: float, goal_id: str, goal_rec,
-             counts: dict, last_reply: dict | None = None) -> np.ndarray:
-    """This tick's ṙ for the method; RuntimeError when the loop would have to hold (refused, law error).
+def _command(cfg, spec, run: GoalRun, source, sample: Sample, elapsed: float, goal_rec, counts: dict,
+             last_reply: dict | None = None) -> np.ndarray:
+    """This tick's ṙ for the method; NoCommand when the loop would have to hold (refused, law error).
     `last_reply` gets the reply's jacobian and targets (for vision's prediction)."""
     if cfg.method == "replay":
         return pose_velocity(spec, sample.ends_pos, sample.ends_quat, np.asarray(goal_rec.ends_pos),
-                               np.asarray(goal_rec.ends_quat), cfg.replay)
-    reply = source.handle(stepper.request(sample, goal_id))
-    if not reply.ok:
-        raise RuntimeError(f"estimator refused the request: {reply.error}")
-    counts["updates"] = reply.update_count
-    if last_reply is not None:
-        last_reply.update(jacobian=reply.jacobian, targets=reply.targets)
-    try:
-        r_dot = stepper.command(sample, np.asarray(reply.jacobian, dtype=float), elapsed)
-    except ValueError as e:
-        raise RuntimeError(f"control law: {e}") from None
-    if cfg.method == "wls" and stepper.tracking and not source.initialised:
+                             np.asarray(goal_rec.ends_quat), cfg.replay)
+    reply = source.handle(run.request(sample))
+    if reply.ok:
+        counts["updates"] = reply.update_count
+        if last_reply is not None:
+            last_reply.update(jacobian=reply.jacobian, targets=reply.targets)
+    r_dot = run.decide(sample, reply, elapsed)
+    if cfg.method == "wls" and run.stepper.tracking and not source.initialised:
         probe = source.probe_command()
         if probe is not None:
             return probe

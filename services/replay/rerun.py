@@ -6,9 +6,9 @@ recorded ones, tick by tick (`dlo replay rerun`).
     report.max_command_diff, report.max_jacobian_diff, report.first_divergence
 
 Open loop: the robot's motion is the recorded one. Every tick the controller recorded (ControllerStatus.inputs:
-the state and features it acted on, the goal time, how far it got) is fed, in order, to a GoalStepper and a
-GoalScore built as the controller service builds them (from the settings in the controller's running health
-and the goal's validation in its response), and its Jacobian request to a JacobianServer (the estimator
+the state and features it acted on, the goal time, how far it got) is fed, in order, to the goal's core
+(services/controller/goal_run.py, started as the controller service starts it: from the settings in the
+controller's running health and the goal's validation in its response), and its Jacobian request to a JacobianServer (the estimator
 service's core, with the estimator's recorded settings, learning from the recorded transitions as the
 service did). The re-run's command and Ĵ are compared with the recorded VelocityCommand (by seq) and
 JacobianReply (by tick). Same code, model and settings: no difference, on sim-clock and wall-clock
@@ -30,13 +30,12 @@ from schemas import keys
 from schemas.keys import Key
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalOutcome, GoalResponse,
                               GoalShape, JacobianReply, ServiceHealth, VelocityCommand)
-from schemas.tasks import task_spec
-from services.controller.config import ControllerConfig, within_robot
+from services.controller.config import ControllerConfig
+from services.controller.goal_run import GoalRun, NoCommand, start_goal
 from services.core.rig_limits import SafetyLimits
-from services.controller.scoring import GoalScore, task_error_norm
 from services.controller.pairing import commanded_for
-from services.controller.step import GoalStepper, sample_of
-from services.controller.validation import GoalRejected, ObjectLimits, validate_goal
+from services.controller.step import sample_of
+from services.controller.validation import GoalRejected
 from services.recorder.typed import typed_records
 from services.tuned import controller_settings, merged
 
@@ -267,7 +266,7 @@ def rerun(paths: Iterable[str | Path], rig: str = keys.DEFAULT_RIG, controller_o
                             "or its rig is another (--rig)")
     run = _Rerun(controller_over or {}, model_path, online_over or {})
     goals: list[GoalRerun] = []
-    current: tuple[GoalRerun, GoalStepper, GoalScore, ControllerConfig] | None = None
+    current: tuple[GoalRerun, GoalRun] | None = None
     task = next((r.message.task for r in records if isinstance(r.message, (EndEffectorState, VelocityCommand))), None)
     goal_time_s = 0.0
     last_goal_time_s = 0.0
@@ -306,51 +305,48 @@ def _start_goal(run: _Rerun, response: GoalResponse, shape: GoalShape | None, ta
         goal.rerun = False
         return None
     robot = SafetyLimits.model_validate(response.robot_limits) if response.robot_limits else None
-    cfg = within_robot(run.controller_config(task), robot)  # as the controller held the goal
-    spec = task_spec(cfg.task)
-    lo, hi = cfg.workspace()
+    cfg = run.controller_config(task)
     m = response.features_m or cfg.features_m
     if response.features_m is None:
         goal.notes.append(f"the response does not say how many features the goal was validated against: {m} assumed")
-    limits = ObjectLimits(m=m, l=spec.l, length_m=response.length_m, workspace_min_m=lo, workspace_max_m=hi)
-    try:
-        valid = validate_goal(shape, limits)
+    try:  # as the controller started it, held within the robot's limits its response recorded
+        core = start_goal(cfg, shape, m, response.length_m, robot)
     except GoalRejected as e:
         goal.notes.append(f"today's validation rejects it: {e}")
         goal.differs(0, 0.0, "goal rejected", reason=str(e))
         goal.rerun = False
         return None
-    stepper = GoalStepper(spec, cfg, valid, m=limits.m, length_m=limits.length_m)
-    return goal, stepper, cfg.goal_score(valid.tolerance_m, valid.time_budget_s), cfg
+    return goal, core
 
 
 def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, states: _Index, features: dict,
           commands: _Index, replies: _Index) -> None:
-    """One recorded tick, as ControllerService._compute and _act do it."""
-    goal, stepper, score, cfg = current
+    """One recorded tick, through the GoalRun calls ControllerService._compute makes."""
+    goal, core = current
+    cfg = core.cfg
     inputs = status.inputs
     if inputs is None:  # a hold before any sample was used
         if status.phase == "holding":
-            stepper.forget()
+            core.forget()
         return
     state = states.near(inputs.state_seq, log_time_ns)
     feats = features[keys.FEATURES_TWIN.suffix if cfg.features_source == "twin" else keys.FEATURES_VISION.suffix]
     feats = feats.near(inputs.features_seq, log_time_ns)
     if state is None or feats is None:
         goal.notes.append(f"tick {status.tick}: its {'robot state' if state is None else 'features'} was not recorded")
-        stepper.forget()
+        core.forget()
         return
     goal.ticks += 1
     t = inputs.goal_time_s
     applied = lambda seq: getattr(commands.near(seq, log_time_ns), "r_dot", None)  # noqa: E731
     sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg, commanded_for(state, applied))
-    score.observe(t, task_error_norm(stepper.task_error(sample)))
-    if score.ended != (inputs.reached == "scored"):
+    ended = core.observe(t, sample.positions)
+    if ended != (inputs.reached == "scored"):
         goal.decision_mismatches += 1
-        goal.differs(status.tick, t, "goal end", recorded=inputs.reached == "scored", rerun=score.ended)
-    if score.ended:
+        goal.differs(status.tick, t, "goal end", recorded=inputs.reached == "scored", rerun=ended)
+    if ended:
         return
-    request = stepper.request(sample, goal.goal_id)
+    request = core.request(sample)
     request.tick = status.tick
     recorded_reply = replies.near(status.tick, log_time_ns)
     # a query the controller gave up on may never have reached the estimator: its reply log says
@@ -362,16 +358,14 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
             if d > 0:
                 goal.differs(status.tick, t, "jacobian", max_abs_diff=d)
         if inputs.reached == "commanded":
-            r_dot = None
-            if reply.ok:
-                try:
-                    r_dot = stepper.command(sample, np.asarray(reply.jacobian, dtype=float), t)
-                except ValueError:
-                    pass
+            try:
+                r_dot, why = core.decide(sample, reply, t), ""
+            except NoCommand as e:
+                r_dot, why = None, str(e)
             recorded = commands.near(inputs.command_seq, log_time_ns)
             if r_dot is None:
                 goal.decision_mismatches += 1
-                goal.differs(status.tick, t, "command", recorded="commanded", rerun=reply.error or "control law error")
+                goal.differs(status.tick, t, "command", recorded="commanded", rerun=why)
             elif recorded is not None:
                 goal.commands += 1
                 d = _diff(r_dot, recorded.r_dot)
@@ -379,10 +373,10 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
                 if d > 0:
                     goal.differs(status.tick, t, "command", max_abs_diff=d, recorded=list(recorded.r_dot),
                                  rerun=[float(v) for v in r_dot])
-            if status.stage and stepper.stage != status.stage:
+            if status.stage and core.stepper.stage != status.stage:
                 goal.stage_mismatches += 1
-                goal.differs(status.tick, t, "stage", recorded=status.stage, rerun=stepper.stage)
+                goal.differs(status.tick, t, "stage", recorded=status.stage, rerun=core.stepper.stage)
     if status.phase == "running":
-        stepper.accept(sample)
+        core.accept(sample)
     else:
-        stepper.forget()
+        core.forget()
