@@ -17,6 +17,8 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
+from services.kernels import AVX2_KERNELS
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -40,9 +42,9 @@ def package_versions() -> dict[str, str]:
     return dict(sorted((d.metadata["Name"].lower(), d.version) for d in metadata.distributions() if d.metadata["Name"]))
 
 
-KERNEL_VARIABLES = ("OPENBLAS_CORETYPE", "MKL_ENABLE_INSTRUCTIONS", "MKL_CBWR", "NPY_DISABLE_CPU_FEATURES",
-                    "ATEN_CPU_CAPABILITY")
-"""Environment variables that change which kernels numpy's OpenBLAS, torch's MKL and numpy's loops run."""
+KERNEL_VARIABLES = (*AVX2_KERNELS, "MKL_ENABLE_INSTRUCTIONS")
+"""Environment variables that change which kernels numpy's OpenBLAS, torch's MKL and numpy's loops run (the
+first ones are pinned: services/kernels.py)."""
 
 
 def cpu_record() -> dict:

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
+import sys
 from importlib import metadata
 
+from services.kernels import AVX2_KERNELS, pin_kernels
 from services.provenance import made_with
 from services.experiment.report import write_outputs
 from tests.conftest import ROOT
@@ -48,3 +51,24 @@ def test_a_summary_records_the_commit_the_packages_and_the_processor(tmp_path):
     assert record["packages"]["numpy"] == metadata.version("numpy")
     assert record["packages"]["torch"].startswith("2.13.0")
     assert record["cpu"]["numpy_dispatch"] == made_with()["cpu"]["numpy_dispatch"]
+
+
+def test_the_kernels_are_pinned_to_avx2_unless_a_variable_says_otherwise():
+    env = {"MKL_CBWR": "COMPATIBLE"}
+    added = pin_kernels(env, machine="x86_64")
+    assert env["MKL_CBWR"] == "COMPATIBLE" and "MKL_CBWR" not in added       # a choice made is kept
+    assert added == {k: v for k, v in AVX2_KERNELS.items() if k != "MKL_CBWR"} and env["OPENBLAS_CORETYPE"] == "Haswell"
+    assert pin_kernels({}, machine="aarch64") == {}                         # Haswell is no ARM core
+
+
+def test_a_process_that_imports_services_runs_the_avx2_kernels_and_records_them():
+    code = ("import services, json, torch\n"
+            "from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__\n"
+            "from services.provenance import cpu_record\n"
+            "print(json.dumps([[f for f in __cpu_dispatch__ if __cpu_features__.get(f)], "
+            "torch.backends.cpu.get_cpu_capability(), cpu_record()['kernel_variables']]))")
+    env = {k: v for k, v in os.environ.items() if k not in AVX2_KERNELS}
+    dispatch, torch_kernels, recorded = json.loads(subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+                                                                  capture_output=True, text=True, check=True).stdout)
+    assert "X86_V4" not in dispatch and torch_kernels == "AVX2"
+    assert recorded == AVX2_KERNELS
