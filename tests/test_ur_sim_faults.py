@@ -5,6 +5,7 @@ and the goal failed with its reason; then a clear, and a new goal is reached."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -38,11 +39,13 @@ class Stack:
         self.env = {"DLO_CONNECT": f"tcp/127.0.0.1:{free_port()}", "DLO_UR_SIM_HOST_0": self.host}
         self.run_dir, self.goals, self.tmp = tmp / "run", goals, tmp
         self.count = 0
+        self.up_stdout = ""  # what the first `dlo up` said
 
-    def up(self) -> None:
+    def up(self) -> str:
         up = dlo("up", "--task", "real2d", "--robot", "ur-sim", "--realtime", "--run-dir", str(self.run_dir),
                  "--record-dir", str(self.tmp / "rec"), env=self.env)
         assert up.returncode == 0, up.stdout + up.stderr
+        return up.stdout
 
     def down(self) -> None:
         dlo("down", "--run-dir", str(self.run_dir), env=self.env)
@@ -117,9 +120,23 @@ def goals(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory, goals):
     s = Stack(tmp_path_factory.mktemp("stack"), goals)
-    s.up()
+    s.up_stdout = s.up()
     yield s
     s.down()
+
+
+def test_a_goal_through_the_real_library_and_the_stand_in_is_reached(stack):
+    """The real2d case of test_ur_sim_stack's, on this module's stack (first, before any fault)."""
+    assert "ur_sim_0" in stack.up_stdout and "ur_sim_1" not in stack.up_stdout
+    before = stack.status()["tcp_pose"]
+    sent = dlo("goal", "send", str(stack.goals), "--index", "0", "--goal-id", "ur-sim-real2d", env=stack.env)
+    assert sent.returncode == 0, sent.stdout + sent.stderr
+    waited = stack.wait("ur-sim-real2d")
+    assert waited.returncode == 0, waited.stdout + waited.stderr + (stack.run_dir / "logs" / "robot_io.log").read_text()
+    assert float(re.search(r"final task error ([\d.]+) cm", waited.stdout).group(1)) < 5.0
+    status = stack.status()  # the stand-in's arm did the moving, through ur-rtde
+    assert status["program_running"] and status["safety_mode"] == "NORMAL"
+    assert max(abs(a - b) for a, b in zip(status["tcp_pose"][:3], before[:3])) > 0.01
 
 
 def test_a_protective_stop_mid_goal(stack):
@@ -178,38 +195,32 @@ def test_a_fault_ends_homing_and_nothing_moves_after_the_clear(stack):
     stack.assert_new_goal_reached()
 
 
-def test_kill_9_of_robot_io_mid_goal_stops_the_arm_by_the_watchdog(tmp_path, goals):
-    stack = Stack(tmp_path, goals)
-    stack.up()
-    try:
-        goal_id, _ = stack.moving_goal()
-        last: list[dict] = []
-        watching = threading.Event()
+def test_kill_9_of_robot_io_mid_goal_stops_the_arm_by_the_watchdog(stack):
+    # the module's last test: robot_io's death ends the stack, which comes up again for a new goal
+    goal_id, _ = stack.moving_goal()
+    last: list[dict] = []
+    watching = threading.Event()
 
-        def watch():  # the stack stops when robot_io dies: read the stand-in while it is there
-            while not watching.is_set():
-                try:
-                    last.append(stack.status())
-                except OSError:
-                    return
-                time.sleep(0.005)
+    def watch():  # the stack stops when robot_io dies: read the stand-in while it is there
+        while not watching.is_set():
+            try:
+                last.append(stack.status())
+            except OSError:
+                return
+            time.sleep(0.005)
 
-        watcher = threading.Thread(target=watch, daemon=True)
-        watcher.start()
-        outcome, first = stack.outcome_watcher(goal_id)
-        t0 = time.monotonic()
-        os.kill(read_state(stack.run_dir)["services"]["robot_io"]["pid"], signal.SIGKILL)
-        assert wait_until(lambda: last and not last[-1]["moving"], 2.0)
-        watching.set()
-        stopped = last[-1]
-        assert "watchdog" in stopped["program_stop_reason"]
-        stack.assert_stopped_within(t0, stopped)
-        said = first + outcome.communicate(timeout=60)[0]  # the supervisor says robot_io's end ended the goal
-        assert outcome.returncode != 0 and f"goal '{goal_id}' failed" in said and "robot_io" in said, said
-    finally:
-        stack.down()
-    stack.up()  # robot_io stops the stack when it dies; a new one reaches a new goal
-    try:
-        stack.assert_new_goal_reached()
-    finally:
-        stack.down()
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    outcome, first = stack.outcome_watcher(goal_id)
+    t0 = time.monotonic()
+    os.kill(read_state(stack.run_dir)["services"]["robot_io"]["pid"], signal.SIGKILL)
+    assert wait_until(lambda: last and not last[-1]["moving"], 2.0)
+    watching.set()
+    stopped = last[-1]
+    assert "watchdog" in stopped["program_stop_reason"]
+    stack.assert_stopped_within(t0, stopped)
+    said = first + outcome.communicate(timeout=60)[0]  # the supervisor says robot_io's end ended the goal
+    assert outcome.returncode != 0 and f"goal '{goal_id}' failed" in said and "robot_io" in said, said
+    stack.down()
+    stack.up()  # robot_io stops the stack when it dies; a new one reaches a new goal (the fixture stops it)
+    stack.assert_new_goal_reached()

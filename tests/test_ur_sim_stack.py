@@ -27,7 +27,7 @@ def dlo(*args, env, timeout=120) -> subprocess.CompletedProcess:
                           timeout=timeout, env={**os.environ, **env, "PYTHONUNBUFFERED": "1"})
 
 
-@pytest.mark.parametrize("task, arms", [("real2d", 1), ("3d", 2)])
+@pytest.mark.parametrize("task, arms", [("3d", 2)])  # real2d's case runs on test_ur_sim_faults' stack
 def test_a_goal_through_the_real_library_and_the_stand_ins_is_reached(tmp_path, task, arms):
     hosts = [random_loopback() for _ in range(2)]
     env = {"DLO_CONNECT": f"tcp/127.0.0.1:{free_port()}", "DLO_UR_SIM_HOST_0": hosts[0], "DLO_UR_SIM_HOST_1": hosts[1]}

@@ -2,8 +2,8 @@
 
 Each tick does what the services do in sim clock, with the same code: the twin's state becomes a
 `Sample`, the controller's goal core (`start_goal`, `GoalRun`) scores it and builds the estimator request
-and the command, and the
-estimator's `JacobianServer` (the bus service's core) answers it; only the bus is left out. With
+and the command, and the estimator's `JacobianServer` (the bus service's core) answers the request; only
+the bus is left out. With
 `features="vision"` the Sample's positions come from the twin's camera through `dlo vision`'s pipeline
 (services/experiment/vision_loop.py, the prediction x̂ = x + Ĵ ṙ Δt from the last reply); a frame without
 usable features holds the robot for the tick, as the controller does. The score is always the true error.
