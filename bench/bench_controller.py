@@ -38,7 +38,7 @@ from pathlib import Path
 
 import zenoh
 
-from common import percentile, router, spawn, stop, verdict
+from common import DLO_COMMAND, percentile, router, spawn, spawn_dlo, stop, verdict
 from schemas import keys
 from schemas.messages import ControllerStatus, VelocityCommand
 from services.bus import Bus, BusConfig
@@ -168,13 +168,13 @@ class Observer:
 
 
 def dlo(*args: str, endpoint: str, log: Path) -> subprocess.Popen:
-    return spawn("-m", "services.cli", *args, "--connect", endpoint, stdout=open(log, "wb"), stderr=subprocess.STDOUT)
+    return spawn_dlo(*args, "--connect", endpoint, stdout=open(log, "wb"), stderr=subprocess.STDOUT)
 
 
 def run(ticks: int, work: Path, model: str | None, realtime: bool) -> dict:
     goals = work / "goals.json"
-    made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "2d", "--dlo", "test",
-                           "--count", "1", "--seed", "3", "--out", str(goals)], capture_output=True, text=True)
+    made = subprocess.run([*DLO_COMMAND, "goals", "make", "--task", "2d", "--dlo", "test", "--count", "1", "--seed",
+                           "3", "--out", str(goals)], capture_output=True, text=True)
     if made.returncode != 0:
         raise RuntimeError(f"dlo goals make failed:\n{made.stdout}{made.stderr}")
     budget_s = ticks / 10 + 10
@@ -203,8 +203,8 @@ def run(ticks: int, work: Path, model: str | None, realtime: bool) -> dict:
                         session.declare_subscriber(RAW_STATE, obs.on("raw_states")),
                         session.declare_subscriber(RAW_COMMAND, obs.on("raw_commands")),
                         session.declare_subscriber(PUSH_COMMAND, obs.on("push_commands"))]
-                sent = subprocess.run([sys.executable, "-m", "services.cli", "goal", "send", str(goals), "--goal-id",
-                                       "bench", "--time-budget-s", str(budget_s), "--connect", endpoint],
+                sent = subprocess.run([*DLO_COMMAND, "goal", "send", str(goals), "--goal-id", "bench",
+                                       "--time-budget-s", str(budget_s), "--connect", endpoint],
                                       capture_output=True, text=True)
                 if sent.returncode != 0:
                     raise RuntimeError(f"goal not accepted: {sent.stdout}{sent.stderr}")

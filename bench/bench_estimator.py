@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from common import ROOT, percentile, router, spawn, stop, verdict
+from common import ROOT, percentile, router, spawn, spawn_dlo, stop, verdict
 
 sys.path.insert(0, str(ROOT))
 
@@ -152,9 +152,9 @@ def requests(n: int) -> list[bytes]:
 
 def bench_bus(model_path: Path, trials: int, state_dir: Path) -> dict:
     with router() as endpoint:
-        est = spawn("-m", "services.cli", "estimator", "--task", "3d", "--model", str(model_path), "--rig", RIG,
-                    "--connect", endpoint, "--hold-off-s", "0", "--state-file", str(state_dir / "state.npz"),
-                    "--no-resume", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        est = spawn_dlo("estimator", "--task", "3d", "--model", str(model_path), "--rig", RIG, "--connect", endpoint,
+                        "--hold-off-s", "0", "--state-file", str(state_dir / "state.npz"), "--no-resume",
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         raw = None
         try:
             with zenoh.open(BusConfig(connect=[endpoint], rig=RIG).zenoh_config()) as session:

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import ROOT, verdict
+from common import DLO_COMMAND, ROOT, verdict
 
 TARGET_S = 600.0
 GOALS = ROOT / "results" / "goals-2d.json"
@@ -40,7 +40,7 @@ def main() -> int:
         return 0 if met else 1
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "services.cli", "eval", "--task", "2d", "--method", "ours",
+        subprocess.run([*DLO_COMMAND, "eval", "--task", "2d", "--method", "ours",
                         "--goals", str(GOALS), "--out", out, "--cases", str(args.cases), "--workers",
                         str(args.workers), "--quiet"], cwd=ROOT, check=True)
         wall = time.perf_counter() - t0

@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import ROOT, free_port, verdict
+from common import DLO_COMMAND, ROOT, free_port, verdict
 
 TARGET_RERUN_X = 50.0
 TARGET_REPORT_MB_S = 50.0
@@ -40,7 +40,7 @@ GOAL_EVERY_S = 30.0
 
 def dlo(*args: str, endpoint: str | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONUNBUFFERED": "1", **({"DLO_CONNECT": endpoint} if endpoint else {})}
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([*DLO_COMMAND, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout, env=env)
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import zenoh
 
-from common import free_port, percentile, spawn, stop, verdict, wait_for_port
+from common import DLO_COMMAND, free_port, percentile, spawn_dlo, stop, verdict, wait_for_port
 from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, GoalShape
 from schemas.paper import CONTROL_PERIOD_S
@@ -110,15 +110,14 @@ def stack(name: str, router_args: list[str], port: int, node: dict[str, list[str
     procs = []
     log = lambda service: open(work / f"{name}-{service}.log", "wb")  # noqa: E731
     try:
-        procs.append(spawn("-m", "services.cli", "router", *router_args, stdout=log("router"),
-                           stderr=subprocess.STDOUT))
+        procs.append(spawn_dlo("router", *router_args, stdout=log("router"), stderr=subprocess.STDOUT))
         wait_for_port(port, timeout_s=15)
-        procs.append(spawn("-m", "services.cli", "estimator", "--task", "2d", "--no-resume",
-                           "--state-file", str(work / f"{name}-estimator.npz"), *node["estimator"],
-                           stdout=log("estimator"), stderr=subprocess.STDOUT))
-        procs.append(spawn("-m", "services.cli", "controller", "--task", "2d", "--clock", "wall",
-                           "--dlo-length-m", str(LENGTH_M), "--stop-when", "budget", *node["controller"],
-                           stdout=log("controller"), stderr=subprocess.STDOUT))
+        procs.append(spawn_dlo("estimator", "--task", "2d", "--no-resume",
+                               "--state-file", str(work / f"{name}-estimator.npz"), *node["estimator"],
+                               stdout=log("estimator"), stderr=subprocess.STDOUT))
+        procs.append(spawn_dlo("controller", "--task", "2d", "--clock", "wall",
+                               "--dlo-length-m", str(LENGTH_M), "--stop-when", "budget", *node["controller"],
+                               stdout=log("controller"), stderr=subprocess.STDOUT))
         yield
     finally:
         for p in reversed(procs):
@@ -170,7 +169,7 @@ def run(ticks: int, work: Path) -> dict[str, list[float]]:
         es.callback(ticker.join)
         es.callback(stop_ticks.set)
         for name, args in operators.items():
-            sent = subprocess.run([sys.executable, "-m", "services.cli", "goal", "send", "--raw",
+            sent = subprocess.run([*DLO_COMMAND, "goal", "send", "--raw",
                                    (work / "goal.json").read_text(), "--timeout-s", "20", *args],
                                   capture_output=True, text=True)
             if sent.returncode != 0:

@@ -17,7 +17,7 @@ import sys
 import tempfile
 import time
 
-from common import ROOT, verdict
+from common import DLO_COMMAND, ROOT, verdict
 
 TARGET_S = 1200.0
 RAY_RATIO = 1.2
@@ -26,7 +26,7 @@ RAY_RATIO = 1.2
 def sweep_wall_s(objects: int, goals: int, ray: bool) -> float:
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as out:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "services.cli", "sweep", "--task", "2d", "--objects", str(objects),
+        subprocess.run([*DLO_COMMAND, "sweep", "--task", "2d", "--objects", str(objects),
                         "--goals-per-object", str(goals), "--methods", "ours", "--seed", "7", "--workers", "2",
                         "--out", out, "--quiet", *(["--ray", "local"] if ray else [])], cwd=ROOT, check=True,
                        stdout=subprocess.DEVNULL)

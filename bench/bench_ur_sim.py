@@ -27,7 +27,7 @@ from pathlib import Path
 
 import zenoh
 
-from common import ROOT, free_port, percentile, verdict
+from common import DLO_COMMAND, ROOT, free_port, percentile, verdict
 
 sys.path.insert(0, str(ROOT / "tests"))
 from conftest import wait_until  # noqa: E402
@@ -43,7 +43,7 @@ RATE_HZ, LATENCY_P99_MS = 500.0, 120.0
 
 
 def dlo(*args: str, env: dict, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([*DLO_COMMAND, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, **env, "PYTHONUNBUFFERED": "1"})
 
 

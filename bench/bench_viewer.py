@@ -28,7 +28,7 @@ from pathlib import Path
 
 import zenoh
 
-from common import ROOT, free_port, percentile, verdict
+from common import DLO_COMMAND, ROOT, free_port, percentile, verdict
 from schemas.paper import CONTROL_PERIOD_S
 from services.bus.config import role_config_file
 
@@ -37,7 +37,7 @@ FRAME_BYTES = 400_000
 
 
 def dlo(*args: str, timeout_s: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([*DLO_COMMAND, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout_s)
 
 

@@ -9,17 +9,26 @@ import sys
 from pathlib import Path
 from typing import Iterator, Sequence
 
-from services.processes import free_port, stop_process, wait_for_port  # noqa: F401 - benches import them from here
+from services.processes import DLO_COMMAND, free_port, stop_process, wait_for_port  # noqa: F401 - benches import them from here
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 
 
+def _start(command: list[str], **kwargs) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(command, cwd=ROOT, env=env, **kwargs)
+
+
 def spawn(*args: str, **kwargs) -> subprocess.Popen:
     """Start `python ARGS` as a fresh process (never a fork of a process that has a Zenoh session)."""
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env, **kwargs)
+    return _start([sys.executable, *args], **kwargs)
+
+
+def spawn_dlo(*args: str, **kwargs) -> subprocess.Popen:
+    """Start `dlo ARGS` the same way as `spawn`."""
+    return _start([*DLO_COMMAND, *args], **kwargs)
 
 
 stop = stop_process
@@ -29,8 +38,8 @@ stop = stop_process
 def router() -> Iterator[str]:
     """A `dlo router` process on 127.0.0.1 at a free port; yields its endpoint."""
     port = free_port()
-    proc = spawn("-m", "services.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
-                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = spawn_dlo("router", "--listen", f"tcp/127.0.0.1:{port}", stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL)
     try:
         wait_for_port(port, timeout_s=15)
         yield f"tcp/127.0.0.1:{port}"

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import socket
 import subprocess
+import sys
 import time
+
+DLO_COMMAND: list[str] = [sys.executable, "-m", "services.cli"]
+"""The `dlo` command as a child process of this interpreter (the same Python, whatever venv): [*DLO_COMMAND, *args]."""
 
 
 def free_port() -> int:

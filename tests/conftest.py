@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -12,7 +11,7 @@ import pytest
 import zenoh
 
 from services.bus import Bus, BusConfig
-from services.processes import free_port, stop_process, wait_for_port  # noqa: F401 - tests import them from here
+from services.processes import DLO_COMMAND, free_port, stop_process, wait_for_port  # noqa: F401 - tests import them from here
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,7 +40,18 @@ def wait_for(get, timeout_s: float = 5.0, poll_s: float = 0.005):
 def dlo_process(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
     """Start `dlo ARGS` as a separate process (spawned, never forked from a process with a session)."""
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-    return subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=ROOT, env=full_env, **kwargs)
+    return subprocess.Popen([*DLO_COMMAND, *args], cwd=ROOT, env=full_env, **kwargs)
+
+
+def dlo(*args: str, env: dict | None = None, timeout: float = 120, cwd=ROOT, endpoint: str | None = None,
+        inherit_env: bool = True, **kwargs) -> subprocess.CompletedProcess:
+    """Run `dlo ARGS` to its end in a process of its own, its output captured as text. Its environment: this one's
+    (none of it with `inherit_env=False`), then `env`, then DLO_CONNECT=`endpoint` if one is given, and
+    PYTHONUNBUFFERED=1; `kwargs` go to `subprocess.run` (input=, ...)."""
+    full_env = {**(os.environ if inherit_env else {}), **(env or {}), **({"DLO_CONNECT": endpoint} if endpoint else {}),
+                "PYTHONUNBUFFERED": "1"}
+    return subprocess.run([*DLO_COMMAND, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=full_env,
+                          **kwargs)
 
 
 @pytest.fixture
@@ -80,8 +90,7 @@ def goal_2d_file(tmp_path_factory) -> Path:
 
 def make_goal_file(path: Path, task: str) -> Path:
     """`dlo goals make --task TASK --dlo test --count 1 --seed 2 --out PATH`, in a process of its own."""
-    made = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", task, "--dlo", "test",
-                           "--count", "1", "--seed", "2", "--out", str(path)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300)
+    made = dlo("goals", "make", "--task", task, "--dlo", "test", "--count", "1", "--seed", "2", "--out", str(path),
+               timeout=300)
     assert made.returncode == 0, made.stdout + made.stderr
     return path

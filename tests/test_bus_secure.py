@@ -15,7 +15,7 @@ import pytest
 import zenoh
 
 import ur5_fake
-from conftest import ROOT, dlo_process, stop_process, wait_until
+from conftest import ROOT, dlo, dlo_process, stop_process, wait_until
 from schemas import keys
 from schemas.messages import (EndEffectorState, GoalResponse, GoalShape, RobotFault, RobotRequest, UnlockProtectiveStop,
                              VelocityCommand)
@@ -207,8 +207,7 @@ def test_a_revoked_user_and_a_rotated_password_are_refused_once_the_router_resta
     old_operator = json.loads((credentials / "operator" / "zenoh.json5").read_text())
     old_viewer = json.loads((credentials / "viewer" / "zenoh.json5").read_text())  # a copy kept by whoever had it
     for args in (("revoke", "viewer"), ("rotate", "operator")):
-        done = subprocess.run([sys.executable, "-m", "services.cli", "credentials", args[0], "--dir", str(credentials),
-                               args[1]], cwd=ROOT, capture_output=True, text=True, timeout=60)
+        done = dlo("credentials", args[0], "--dir", str(credentials), args[1], timeout=60)
         assert done.returncode == 0, done.stdout + done.stderr
         assert "password" not in done.stdout.lower().replace("new password for", "")
     assert not (credentials / "viewer").exists()
@@ -456,8 +455,7 @@ def test_a_command_numbered_10_18_does_not_lock_out_the_controllers_own(stack):
 def test_operators_by_name_act_on_their_own_rig_only_and_a_revoked_one_is_refused_at_once(tmp_path):
     credentials = tmp_path / "credentials"
     endpoint = fresh_credentials(credentials)
-    dlo_cli = lambda *args: subprocess.run([sys.executable, "-m", "services.cli", "credentials", *args, "--dir",  # noqa: E731
-                                            str(credentials)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    dlo_cli = lambda *args: dlo("credentials", *args, "--dir", str(credentials), timeout=60)  # noqa: E731
     for name, rig in (("alice", "cell-a"), ("bob", "cell-b")):
         made = dlo_cli("add-operator", name, "--rig", rig)
         assert made.returncode == 0 and f"operator {name} on {rig}" in made.stdout, made.stdout + made.stderr

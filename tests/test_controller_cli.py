@@ -3,22 +3,20 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import dlo as shared_dlo
 from services.controller.cli import new_goal_id
 from test_controller_service import controller_thread, make_plant
 
 
 def dlo(*args, endpoint, timeout=60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "DLO_CONNECT": endpoint})
+    """The shared `dlo` with DLO_CONNECT=`endpoint` (required here) and a 60 s timeout by default, not 120."""
+    return shared_dlo(*args, endpoint=endpoint, timeout=timeout)
 
 
 @pytest.mark.slow

@@ -6,15 +6,12 @@ hold every kind of message the stack exchanges.
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 
 import pytest
 import zenoh
 
-from conftest import ROOT, free_port, wait_until
+from conftest import dlo, free_port, wait_until
 from schemas import keys
 from schemas.messages import EndEffectorState, VelocityCommand
 from services.bus import Bus, BusConfig
@@ -22,11 +19,6 @@ from services.recorder.reader import read_messages
 
 KINDS = {"FeaturePositions", "EndEffectorState", "VelocityCommand", "GoalShape", "GoalCancel", "GoalResponse",
          "GoalOutcome", "JacobianRequest", "JacobianReply", "ControllerStatus", "ServiceHealth", "InvalidMessage"}
-
-
-def dlo(*args, endpoint, timeout=120, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "DLO_CONNECT": endpoint, "PYTHONUNBUFFERED": "1"}, **kwargs)
 
 
 @pytest.mark.stack

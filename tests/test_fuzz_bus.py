@@ -5,9 +5,6 @@ robot never exceeds its speed limits, and every payload that does not validate i
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 import threading
 from collections import Counter
 
@@ -17,7 +14,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT, free_port, wait_until
+from conftest import ROOT, dlo, free_port, wait_until
 from schemas import keys
 from schemas.examples import concrete_suffix, example
 from schemas.messages import EndEffectorState
@@ -53,17 +50,12 @@ payloads = st.sampled_from(sorted(KEYS)).flatmap(lambda k: st.tuples(st.just(k),
     st.binary(max_size=300), json_values.map(lambda v: json.dumps(v).encode()), mutated(KEYS[k]))))
 
 
-def dlo(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=180, env={**os.environ, "PYTHONUNBUFFERED": "1"})
-
-
 @pytest.mark.stack
 def test_fuzzed_payloads_on_every_key_kill_nothing_and_are_recorded_as_invalid(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run_dir, rec = tmp_path / "run", tmp_path / "rec"
     up = dlo("up", "--task", "2d", "--clock", "wall", "--run-dir", str(run_dir), "--record-dir", str(rec),
-             "--connect", endpoint)
+             "--connect", endpoint, timeout=180)
     assert up.returncode == 0, up.stdout + up.stderr
     sent: list[tuple[str, bytes]] = []
     sent_set: set[tuple[str, bytes]] = set()
@@ -124,7 +116,7 @@ def test_fuzzed_payloads_on_every_key_kill_nothing_and_are_recorded_as_invalid(t
         assert {n: (s["state"], s["restarts"]) for n, s in state["services"].items()} == \
             {n: ("running", 0) for n in SERVICES}
     finally:
-        down = dlo("down", "--run-dir", str(run_dir), "--connect", endpoint)
+        down = dlo("down", "--run-dir", str(run_dir), "--connect", endpoint, timeout=180)
     assert down.returncode == 0, down.stdout + down.stderr
     assert too_fast == [], f"robot_io applied {too_fast[0].r_dot_applied}"
     counts: Counter[str] = Counter()

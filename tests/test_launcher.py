@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, free_port, wait_until
+from conftest import free_port, wait_until
+from conftest import dlo as shared_dlo
 from services.launcher.compose import DEFAULT_COMPOSE, interpolate, load_plan, parse_duration_s
 from services.launcher.supervisor import pid_alive, read_state
 
@@ -96,8 +95,8 @@ def write_compose(path: Path, extra: str) -> Path:
 
 
 def dlo(*args, timeout=60) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    """The shared `dlo` with a 60 s timeout by default, not 120 (test_launcher_faults imports it too)."""
+    return shared_dlo(*args, timeout=timeout)
 
 
 def wait_state(run_dir: Path, predicate, timeout_s=20.0) -> dict:

@@ -11,11 +11,10 @@ import re
 import numpy as np
 import pytest
 
-from conftest import free_port
+from conftest import dlo, free_port
 from services.launcher.compose import DEFAULT_COMPOSE, load_plan
 from services.launcher.stack import StackError, features_variables
 from services.recorder.reader import read_messages
-from test_end_to_end import dlo
 
 
 def compose_env(features: str, cameras: int = 1) -> dict[str, str]:

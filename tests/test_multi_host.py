@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from conftest import ROOT, stop_process
+from conftest import DLO_COMMAND, ROOT, stop_process
 from services.bus.config import role_config_file
 from services.bus.credentials import make_credentials
 
@@ -77,16 +77,16 @@ def hosts():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
 
 
-def in_ns(ns: str, *args: str, **kwargs) -> subprocess.Popen:
-    """`python ARGS` inside namespace `ns` (`ip netns exec` execs it: the pid is Python's)."""
+def in_ns(ns: str, *command: str, **kwargs) -> subprocess.Popen:
+    """`COMMAND` (`python ...` or `dlo ...`) inside namespace `ns` (`ip netns exec` execs it: the pid is its own)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     for k in ("DLO_CONNECT", "DLO_CREDENTIALS", "DLO_ROLE", "DLO_INSECURE"):
         env.pop(k, None)
-    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, *args], cwd=ROOT, env=env, **kwargs)
+    return subprocess.Popen(["ip", "netns", "exec", ns, *command], cwd=ROOT, env=env, **kwargs)
 
 
-def run_in_ns(ns: str, *args: str, timeout_s: float) -> subprocess.CompletedProcess:
-    proc = in_ns(ns, *args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def run_in_ns(ns: str, *command: str, timeout_s: float) -> subprocess.CompletedProcess:
+    proc = in_ns(ns, *command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         out, err = proc.communicate(timeout=timeout_s)
     finally:
@@ -127,11 +127,12 @@ def test_an_operator_on_another_host_reaches_a_goal_and_a_stranger_is_refused(tm
     with hosts() as net, contextlib.ExitStack() as procs:
         def start(host: str, name: str, *args: str) -> None:
             with open(logs / f"{name}.log", "w") as out:
-                proc = in_ns(net[host][0], "-m", "services.cli", *args, stdout=out, stderr=subprocess.STDOUT)
+                proc = in_ns(net[host][0], *DLO_COMMAND, *args, stdout=out, stderr=subprocess.STDOUT)
             procs.callback(stop_process, proc)
 
         start("router", "router", "router", "--bus-config", file("router"))
-        listening = run_in_ns(net["robot"][0], "-c", "import sys; from services.processes import wait_for_port; "
+        listening = run_in_ns(net["robot"][0], sys.executable, "-c",
+                              "import sys; from services.processes import wait_for_port; "
                               f"wait_for_port({PORT}, 20, {ROUTER_IP!r})", timeout_s=30)
         assert listening.returncode == 0, listening.stderr + (logs / "router.log").read_text()
         start("robot", "estimator", "estimator", "--task", "2d", "--state-file", str(tmp_path / "estimator.npz"),
@@ -140,13 +141,13 @@ def test_an_operator_on_another_host_reaches_a_goal_and_a_stranger_is_refused(tm
         start("robot", "controller", "controller", "--task", "2d", "--clock", "sim", "--dlo", "test",
               "--bus-config", file("controller"))
         operator_ns = net["operator"][0]
-        alive = run_in_ns(operator_ns, "-c", WAIT_ALIVE, file("viewer"), "robot_io", "estimator", "controller",
-                          timeout_s=90)
+        alive = run_in_ns(operator_ns, sys.executable, "-c", WAIT_ALIVE, file("viewer"), "robot_io", "estimator",
+                          "controller", timeout_s=90)
         assert alive.returncode == 0, alive.stderr + "".join(p.read_text() for p in logs.iterdir())
-        sent = run_in_ns(operator_ns, "-m", "services.cli", "goal", "send", str(goals), "--goal-id", "remote-1",
+        sent = run_in_ns(operator_ns, *DLO_COMMAND, "goal", "send", str(goals), "--goal-id", "remote-1",
                          "--timeout-s", "20", "--bus-config", file("operator"), timeout_s=60)
         assert sent.returncode == 0 and "accepted" in sent.stdout, sent.stdout + sent.stderr
-        waited = run_in_ns(operator_ns, "-m", "services.cli", "goal", "wait", "--goal-id", "remote-1", "--quiet",
+        waited = run_in_ns(operator_ns, *DLO_COMMAND, "goal", "wait", "--goal-id", "remote-1", "--quiet",
                            "--timeout-s", "120", "--bus-config", file("operator"), timeout_s=150)
         assert waited.returncode == 0 and "succeeded" in waited.stdout, waited.stdout + waited.stderr
 
@@ -156,7 +157,7 @@ def test_an_operator_on_another_host_reaches_a_goal_and_a_stranger_is_refused(tm
         plain = json.loads(json.dumps(no_credentials))
         del plain["transport"]["link"]["tls"]
         plain["connect"]["endpoints"] = [f"tcp/{ROUTER_IP}:{PORT}"]
-        tried = run_in_ns(net["stranger"][0], "-c", TRY_OPEN,
+        tried = run_in_ns(net["stranger"][0], sys.executable, "-c", TRY_OPEN,
                           json.dumps({"tls-no-credentials": no_credentials, "plain-tcp": plain, "viewer": viewer}),
                           timeout_s=60)
         assert tried.returncode == 0, tried.stderr

@@ -18,11 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import DLO_COMMAND, ROOT
 from services.processes import free_port
 
 README = (ROOT / "README.md").read_text()
-DLO = [sys.executable, "-m", "services.cli"]
 
 
 def block(after_heading: str, lang: str) -> str:
@@ -41,7 +40,7 @@ def stack_env(tmp_path):
     port = free_port()
     env = {**os.environ, "DLO_CONNECT": f"tcp/127.0.0.1:{port}", "PYTHONUNBUFFERED": "1"}
     yield env, port
-    subprocess.run([*DLO, "down"], cwd=tmp_path, env=env, capture_output=True, timeout=60)
+    subprocess.run([*DLO_COMMAND, "down"], cwd=tmp_path, env=env, capture_output=True, timeout=60)
 
 
 def run(args: list[str], cwd: Path, env: dict, timeout_s: float = 120, stdin: str | None = None):
@@ -57,7 +56,7 @@ def test_the_readme_examples_work_as_written_on_the_default_stack(stack_env, tmp
     for args in researcher[:-1]:
         if args == ["status"]:  # live until Ctrl-C: one update is enough here
             args = ["status", "--once"]
-        out = run([*DLO, *args], tmp_path, env, timeout_s=180)
+        out = run([*DLO_COMMAND, *args], tmp_path, env, timeout_s=180)
         assert out.returncode == 0, (args, out.stdout, out.stderr)
         if args[:2] == ["goal", "wait"]:
             assert "succeeded" in out.stdout, out.stdout
@@ -72,14 +71,14 @@ def test_the_readme_examples_work_as_written_on_the_default_stack(stack_env, tmp
     assert proc.returncode == 0 and answer["goal_id"] == "g1" and answer["accepted"], (first, stdout, stderr)
 
     shell = re.search(r"From the shell: `dlo (goal send --positions [^`]*)`", README).group(1)
-    out = run([*DLO, *shlex.split(shell)], tmp_path, env)
+    out = run([*DLO_COMMAND, *shlex.split(shell)], tmp_path, env)
     assert out.returncode == 0 and "accepted" in out.stdout, (out.stdout, out.stderr)
-    out = run([*DLO, "goal", "wait"], tmp_path, env, timeout_s=90)
+    out = run([*DLO_COMMAND, "goal", "wait"], tmp_path, env, timeout_s=90)
     assert out.returncode == 0 and "succeeded" in out.stdout, (out.stdout, out.stderr)
 
     for args in (["robot", "home"], ["robot", "reset"], ["goal", "cancel"]):
         assert f"`dlo {' '.join(args)}`" in README
-        out = run([*DLO, *args], tmp_path, env)
+        out = run([*DLO_COMMAND, *args], tmp_path, env)
         assert out.returncode == 0, (args, out.stdout, out.stderr)
-    out = run([*DLO, "down"], tmp_path, env)
+    out = run([*DLO_COMMAND, "down"], tmp_path, env)
     assert out.returncode == 0, out.stderr

@@ -7,15 +7,12 @@ hand-made records written to an MCAP file without a bus.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 import time
 
 import pytest
 import zenoh
 
-from conftest import ROOT, free_port, wait_until
+from conftest import dlo, free_port, wait_until
 from schemas import keys
 from schemas import messages as m
 from services.bus import BusConfig
@@ -24,12 +21,6 @@ from services.recorder.reader import read_messages, unique_messages
 from services.recorder.records import classify
 
 T0_NS = 1_700_000_000 * 10**9
-
-
-def dlo(*args, endpoint: str | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
-    env = {"PYTHONUNBUFFERED": "1", **({"DLO_CONNECT": endpoint} if endpoint else {})}
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, **env})
 
 
 def record_one_goal(tmp, goals, clock: str, budget_s: float):

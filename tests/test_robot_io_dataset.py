@@ -4,13 +4,11 @@ agrees with the motion of x; no sample has an end torn off or a joint bent past 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import dlo
 from services.robot_io.collect import CollectConfig, collect, work_units
 from services.robot_io.dataset import check_dataset, load_dataset, save_dataset
 from services.robot_io.twin import resolve_dlo
@@ -83,9 +81,8 @@ def test_an_object_in_3d_is_collected_sound():
 @pytest.mark.slow
 def test_dlo_collect_writes_the_file_only_when_complete(tmp_path):
     out = tmp_path / "real.npz"
-    res = subprocess.run([sys.executable, "-m", "services.cli", "collect", "--task", "real2d", "--dlo", "train-2",
-                          "--samples-per-dlo", "30", "--workers", "1", "--quiet", "--out", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    res = dlo("collect", "--task", "real2d", "--dlo", "train-2", "--samples-per-dlo", "30", "--workers", "1", "--quiet",
+              "--out", str(out), timeout=60)
     assert res.returncode == 0, res.stderr
     assert out.exists() and not (tmp_path / "real.npz.part").exists()
     ds = load_dataset(out)

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import dlo
 from schemas.messages import GoalShape
 from services.robot_io.goals import load_goals, make_goals, run_goal
 from services.robot_io.twin import resolve_one
@@ -54,9 +51,8 @@ def test_goals_file_round_trip_and_goal_message(goals_2d, tmp_path):
 @pytest.mark.slow
 def test_dlo_goals_make_cli(tmp_path):
     out = tmp_path / "g.json"
-    res = subprocess.run([sys.executable, "-m", "services.cli", "goals", "make", "--task", "real2d", "--dlo-seed", "3",
-                          "--count", "2", "--motion-s", "1", "2", "--out", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    res = dlo("goals", "make", "--task", "real2d", "--dlo-seed", "3", "--count", "2", "--motion-s", "1", "2",
+              "--out", str(out), timeout=60)
     assert res.returncode == 0, res.stderr
     gf = load_goals(out)
     assert gf.task == "real2d" and gf.object.name == "random-3" and len(gf.goals) == 2

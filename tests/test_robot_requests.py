@@ -5,12 +5,12 @@ in its config, the home."""
 from __future__ import annotations
 
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, dlo_process, stop_process, wait_until
+from conftest import dlo_process, stop_process, wait_until
+from conftest import dlo as shared_dlo
 from schemas import keys
 from schemas.messages import RobotResponse, VelocityCommand
 from services.bus.inbox import Inbox
@@ -20,8 +20,8 @@ from test_robot_io_service import Recorder, robot_io
 
 
 def dlo(*args: str, router: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args, "--connect", router], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+    """The shared `dlo` with `--connect ROUTER` appended after the command's own arguments."""
+    return shared_dlo(*args, "--connect", router)
 
 
 def test_home_drives_the_twin_home_at_bounded_speed_and_reset_straightens_it(router, bus):

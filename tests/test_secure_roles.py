@@ -8,14 +8,13 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
 import pytest
 import zenoh
 
-from conftest import ROOT, free_port, wait_until
+from conftest import DLO_COMMAND, ROOT, free_port, wait_until
 from secure_bus import open_raw
 from services.bus.config import role_config_file
 from test_launcher import wait_state
@@ -88,7 +87,7 @@ def test_the_operator_forging_an_outcome_does_not_end_dlo_goal_wait(secure_stack
     run_dir, creds, config, seen = secure_stack
     operator = start_goal(config, seen, "g-wait")
     try:
-        wait = subprocess.Popen([sys.executable, "-m", "services.cli", "goal", "wait", "--goal-id", "g-wait",
+        wait = subprocess.Popen([*DLO_COMMAND, "goal", "wait", "--goal-id", "g-wait",
                                  "--quiet", "--timeout-s", "30", "--bus-config", str(role_config_file(creds, "operator"))],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         forged = json.dumps({"goal_id": "g-wait", "success": True, "result": "succeeded", "reason": "FORGERY",

@@ -6,12 +6,12 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 
 import pytest
 import yaml
 
-from conftest import ROOT, free_port
+from conftest import free_port
+from conftest import dlo as shared_dlo
 from services.bus.acl import ROLES
 from services.bus.config import ca_dir_of
 from services.launcher.compose import DEFAULT_COMPOSE, interpolate, load_plan
@@ -19,9 +19,11 @@ from services.launcher.stack import security_variables
 
 
 def dlo(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """The shared `dlo`, but with none of this process's DLO_* variables (DLO_CONNECT, DLO_CREDENTIALS, DLO_INSECURE,
+    ... that the shell running the tests may set): only the arguments given here configure the stack. Kept as a
+    wrapper for that (and test_secure_roles imports it)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("DLO_")}
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**env, "PYTHONUNBUFFERED": "1"})
+    return shared_dlo(*args, timeout=timeout, env=env, inherit_env=False)
 
 
 def secrets_of(credentials) -> list[bytes]:

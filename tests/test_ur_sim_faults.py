@@ -8,14 +8,13 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, free_port, make_goal_file, wait_until
+from conftest import DLO_COMMAND, ROOT, dlo, free_port, make_goal_file, wait_until
 from services.launcher.supervisor import read_state
 from services.ur_sim.server import send_fault
 from ur_sim_stand_in import random_loopback
@@ -24,11 +23,6 @@ from ur_sim_stand_in import random_loopback
 pytestmark = pytest.mark.xdist_group("realtime-stack")
 
 STOP_WITHIN_S = 0.3
-
-
-def dlo(*args, env, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, **env, "PYTHONUNBUFFERED": "1"})
 
 
 class Stack:
@@ -94,7 +88,7 @@ class Stack:
     def outcome_watcher(self, goal_id: str) -> tuple[subprocess.Popen, str]:
         """`dlo goal wait` already listening (its first status line read) before a fault that ends the stack or
         restarts the controller: the outcome is put once, when it happens."""
-        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "goal", "wait", "--goal-id", goal_id,
+        proc = subprocess.Popen([*DLO_COMMAND, "goal", "wait", "--goal-id", goal_id,
                                  "--timeout-s", "60"], cwd=ROOT, text=True, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, env={**os.environ, **self.env})
         return proc, proc.stdout.readline()
@@ -182,7 +176,7 @@ def test_kill_9_of_the_controller_mid_goal(stack):
 def test_a_fault_ends_homing_and_nothing_moves_after_the_clear(stack):
     stack.moving_goal()
     time.sleep(2.0)  # the ends away from home
-    home = subprocess.Popen([sys.executable, "-m", "services.cli", "robot", "home"], cwd=ROOT, text=True,
+    home = subprocess.Popen([*DLO_COMMAND, "robot", "home"], cwd=ROOT, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, **stack.env})
     first = home.stdout.readline()  # accepted: "driving the ends home ..."
     assert "driving the ends home" in first, first

@@ -7,14 +7,12 @@ which a loaded machine can take from a process at normal priority."""
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
-import sys
 
 import pytest
 
-from conftest import ROOT, free_port
+from conftest import DLO_COMMAND, ROOT, dlo, free_port
 from ur_sim_stand_in import random_loopback
 from services.ur_sim.server import send_fault
 
@@ -22,17 +20,12 @@ from services.ur_sim.server import send_fault
 pytestmark = pytest.mark.xdist_group("realtime-stack")
 
 
-def dlo(*args, env, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, **env, "PYTHONUNBUFFERED": "1"})
-
-
 @pytest.mark.parametrize("task, arms", [("3d", 2)])  # real2d's case runs on test_ur_sim_faults' stack
 def test_a_goal_through_the_real_library_and_the_stand_ins_is_reached(tmp_path, task, arms):
     hosts = [random_loopback() for _ in range(2)]
     env = {"DLO_CONNECT": f"tcp/127.0.0.1:{free_port()}", "DLO_UR_SIM_HOST_0": hosts[0], "DLO_UR_SIM_HOST_1": hosts[1]}
     goals, run_dir = tmp_path / "goals.json", tmp_path / "run"
-    maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", task, "--dlo", "test",
+    maker = subprocess.Popen([*DLO_COMMAND, "goals", "make", "--task", task, "--dlo", "test",
                               "--count", "1", "--seed", "2", "--out", str(goals)], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True)
     up = dlo("up", "--task", task, "--robot", "ur-sim", "--realtime", "--run-dir", str(run_dir),

@@ -14,6 +14,7 @@ import numpy as np
 from schemas.tasks import TASKS
 from services.flags import given_fields
 from services.options import bus_options, realtime_option
+from services.processes import DLO_COMMAND
 from services.realtime import Realtime
 
 TASK = click.Choice(sorted(TASKS))
@@ -224,7 +225,7 @@ SHIPPED_TRAINING: dict[str, tuple[str, ...]] = {
 
 def _dlo(*args: str) -> None:
     click.echo("$ dlo " + " ".join(args))
-    subprocess.run([sys.executable, "-m", "services.cli", *args], check=True)
+    subprocess.run([*DLO_COMMAND, *args], check=True)
 
 
 @models.command("build")

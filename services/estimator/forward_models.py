@@ -69,7 +69,6 @@ class ForwardModel:
         return make(np.asarray(x, float), np.asarray(ends_pos, float), np.asarray(ends_quat, float), np.asarray(r_dot, float))
 
     def _build(self, in_dim: int, m: int, l: int):
-        import torch
         from torch import nn
 
         h = self.cfg.hidden or (256 if self.cfg.kind == "mlp" else 128)

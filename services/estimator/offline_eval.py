@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from tqdm import tqdm
 from services.estimator.forward_models import ForwardConfig, ForwardModel
 from services.estimator.samples import Samples, load_samples
 from services.estimator.training import TrainConfig, evaluate, train_rbfn
+from services.processes import DLO_COMMAND
 from services.provenance import made_with
 
 HORIZON = 10
@@ -213,10 +213,10 @@ def run_offline_eval(task: str, out: Path, data_path: Path | None = None, test_d
         single_data = Path(single_data or f"data/single-{task}.npz")
         if not single_data.exists():
             name = (test.source.get("objects") or [{}])[0].get("name", "test")
-            cmd = [sys.executable, "-m", "services.cli", "collect", "--task", task, "--dlo", name, "--samples-per-dlo",
-                   str(max(sizes)), "--seed", str(seed + 2), "--workers", "2", "--out", str(single_data)]
-            print("$ dlo " + " ".join(cmd[3:]), flush=True)
-            subprocess.run(cmd, check=True)
+            args = ["collect", "--task", task, "--dlo", name, "--samples-per-dlo", str(max(sizes)), "--seed",
+                    str(seed + 2), "--workers", "2", "--out", str(single_data)]
+            print("$ dlo " + " ".join(args), flush=True)
+            subprocess.run([*DLO_COMMAND, *args], check=True)
         results["samples"] = study_samples(load_samples(single_data), test, list(sizes), epochs, seed, steps)
         write_samples_report(task, results["samples"], out)
     if study in ("all", "representation"):

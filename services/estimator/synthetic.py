@@ -97,7 +97,7 @@ def synthetic_trajectory(task: str, steps: int, field: JacobianField, seed: int 
     consecutive samples chain exactly: x[t+1] = x[t] + dt ẋ[t]. ṙ is piecewise constant (10 steps)."""
     rng = np.random.default_rng(seed)
     spec = task_spec(task)
-    l, dt = spec.l, CONTROL_PERIOD_S
+    dt = CONTROL_PERIOD_S
     scale = np.where(spec.angular_mask, 0.5, 0.05) * speed_scale
     out = {k: [] for k in ("x", "x_dot", "r_dot", "ends_pos", "ends_quat", "episode", "step")}
     for ep in range(episodes):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -28,7 +27,7 @@ from services.controller.scoring import score_trajectory, target_error, task_err
 from services.estimator.adaptive import OnlineConfig
 from services.experiment.config import EvalConfig
 from services.experiment.runner import bend_sign, last_window
-from services.processes import free_port, stop_process, wait_for_port
+from services.processes import DLO_COMMAND, free_port, stop_process, wait_for_port
 from services.robot_io.goals import GoalsFile, load_goals
 from services.robot_io.twin.catalogue import DLOParams, resolve_one
 
@@ -81,7 +80,7 @@ class Stack:
     def spawn(self, name: str, args: list[str]) -> None:
         log = open(self.log_dir / f"{name}.log", "ab")
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "DLO_CONNECT": self.endpoint}
-        self.procs[name] = subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=ROOT, env=env,
+        self.procs[name] = subprocess.Popen([*DLO_COMMAND, *args], cwd=ROOT, env=env,
                                             stdout=log, stderr=subprocess.STDOUT)
         log.close()
 

@@ -21,6 +21,7 @@ from services.launcher.stack import (StackError, default_run_dir, features_varia
                                     security_variables, start_detached, stop_stack)
 from services.launcher.supervisor import ROOT, Supervisor
 from services.options import bus_options, check_twin_cameras, check_twin_physics, physics_option
+from services.processes import DLO_COMMAND
 
 compose_option = click.option("--compose", "compose_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
                               default=DEFAULT_COMPOSE, show_default=False, help="Stack description (default deploy/compose.yaml).")
@@ -174,7 +175,7 @@ def down(timeout_s, run_dir, bus_config: BusConfig):
 
 
 def _dlo(*args: str, timeout_s: float, connect: str, check: bool = True) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "services.cli", *args]
+    cmd = [*DLO_COMMAND, *args]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
                           env={**os.environ, "DLO_CONNECT": connect, "PYTHONUNBUFFERED": "1"})
     if check and proc.returncode != 0:
@@ -231,7 +232,7 @@ def demo(task, clock, dlo_name, dlo_seed, seed, out_dir, connect, timeout_s, fea
     goals = out_dir / "goals.json"
     say = lambda text: click.echo(f"[{time.monotonic() - t0:5.1f} s] {text}")  # noqa: E731
     say(f"making a goal: dlo goals make --task {task} --dlo {dlo_name} --count 1 --seed {seed}")
-    maker = subprocess.Popen([sys.executable, "-m", "services.cli", "goals", "make", "--task", task, "--dlo", dlo_name,
+    maker = subprocess.Popen([*DLO_COMMAND, "goals", "make", "--task", task, "--dlo", dlo_name,
                               "--count", "1", "--seed", str(seed), "--out", str(goals)], cwd=ROOT,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     run_dir = out_dir / "stack"

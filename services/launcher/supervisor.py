@@ -34,6 +34,7 @@ from services.bus.typed import Bus, Latest
 from services.launcher.compose import ServicePlan, load_plan
 from services.realtime import LOOP_ROLES, keep_off_loop_cores
 from services.launcher.faults import interrupted_outcome
+from services.processes import DLO_COMMAND
 
 log = logging.getLogger("dlo.launcher")
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,7 +68,7 @@ def port_open(host: str, port: int) -> bool:
 
 def local_command(command: list[str]) -> list[str]:
     """`dlo …` runs with this interpreter, so the venv is used whatever PATH says."""
-    return [sys.executable, "-m", "services.cli", *command[1:]] if command and command[0] == "dlo" else command
+    return [*DLO_COMMAND, *command[1:]] if command and command[0] == "dlo" else command
 
 
 def write_json(path: Path, data: dict) -> None:

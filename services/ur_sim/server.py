@@ -11,13 +11,12 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from services.ur_sim import rtde
-from services.ur_sim.arm import (ROBOT_MODE_IDLE, ROBOT_MODE_POWER_OFF, ROBOT_MODE_RUNNING, SAFETY_NORMAL,
-                                 SAFETY_PROTECTIVE_STOP, SAFETY_ROBOT_EMERGENCY_STOP, ArmModel)
+from services.ur_sim.arm import ROBOT_MODE_IDLE, ROBOT_MODE_POWER_OFF, ROBOT_MODE_RUNNING, SAFETY_NORMAL, ArmModel
 from services.ur_sim.config import UrSimConfig
 from services.ur_sim.script import ControlScript, is_rtde_control_script, register_offset
 
