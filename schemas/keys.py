@@ -36,6 +36,8 @@ FEATURES_TWIN = Key("features/twin", m.FeaturePositions, "twin's ground-truth fe
                     realtime=True, loop=True, writers=("robot_io",))
 FEATURES_VISION = Key("features/vision", m.FeaturePositions, "feature positions detected in camera frames",
                       realtime=True, loop=True, writers=("vision",))
+
+
 ROBOT_STATE = Key("robot/state", m.EndEffectorState, "end-effector state from robot_io, 10 Hz or per step", realtime=True,
                   loop=True, writers=("robot_io",))
 ROBOT_COMMAND = Key("robot/command", m.VelocityCommand, "velocity command to robot_io", realtime=True,
@@ -108,3 +110,8 @@ def message_for_key(key: str) -> type[m.Message] | None:
         if k.suffix == suffix or (k.suffix.endswith("/*") and suffix.startswith(k.suffix[:-1]) and "/" not in suffix[len(k.suffix) - 1:]):
             return k.message
     return None
+
+
+def features_key(source: str) -> Key:
+    """The feature key of `source` ("twin" or "vision", services/core/choices.FeatureSource)."""
+    return {"twin": FEATURES_TWIN, "vision": FEATURES_VISION}[source]

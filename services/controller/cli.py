@@ -24,6 +24,7 @@ from services.flags import given, given_fields
 from services.options import bus_options, realtime_option
 from services.realtime import Realtime
 from services.tuned import controller_settings, merged
+from services.core.choices import CLOCKS, FEATURE_SOURCES
 
 EXIT_ACCEPTED, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
 CONTROLLER_FLAGS = {"clock": "clock", "features_source": "features_source", "alpha": "law.alpha",
@@ -41,9 +42,9 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 
 @click.command()
 @click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True)
-@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
+@click.option("--clock", type=click.Choice(CLOCKS), default="wall", show_default=True,
               help="wall: real time, a tick per robot_io sample at 10 Hz; sim: lockstep with the twin.")
-@click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
+@click.option("--features", "features_source", type=click.Choice(FEATURE_SOURCES), default="twin", show_default=True,
               help="Which feature positions to follow.")
 @click.option("--alpha", type=float, default=ControlLaw().alpha, show_default=True, help="Gain α of eq. 13, 1/s.")
 @click.option("--max-linear-m-s", type=float, default=ControlLaw().max_linear_m_s, show_default=True)

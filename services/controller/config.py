@@ -19,6 +19,7 @@ from services.controller.limits_in_law import StretchLimit
 from services.controller.stuck import StuckCheck
 from services.controller.twist import TwistLimit
 from services.core.rig_limits import SafetyLimits, twin_rig
+from services.core.choices import ClockName, FeatureSource
 
 
 class ControlLaw(BaseModel):
@@ -54,11 +55,11 @@ class Refusals(BaseModel):
 
 class ControllerConfig(BaseModel):
     task: TaskName = "2d"
-    clock: Literal["wall", "sim"] = Field(
+    clock: ClockName = Field(
         "wall", description="wall: real time, 10 Hz; sim: lockstep with the twin, one 0.1 s step per command")
     period_s: float = Field(CONTROL_PERIOD_S, gt=0, description="control period, s (the paper: 10 Hz)")
     law: ControlLaw = Field(default_factory=ControlLaw)
-    features_source: Literal["twin", "vision"] = Field("twin", description="which feature key to follow")
+    features_source: FeatureSource = Field("twin", description="which feature key to follow")
     online: bool = Field(True, description="ask the estimator to apply the online update (eq. 14) each tick")
     online_below_m: float | None = Field(
         None, gt=0, description="ask for the online update only while the task error is under this, m (None: "

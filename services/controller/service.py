@@ -88,8 +88,7 @@ class ControllerService:
         self.status_pub = b.publisher(keys.CONTROLLER_STATUS)
         self.response_pub = b.publisher(keys.GOAL_RESPONSE)
         self.outcome_pub = b.publisher(keys.GOAL_OUTCOME)
-        feature_key = keys.FEATURES_TWIN if cfg.features_source == "twin" else keys.FEATURES_VISION
-        self.features: Latest[FeaturePositions] = b.latest(feature_key)
+        self.features: Latest[FeaturePositions] = b.latest(keys.features_key(cfg.features_source))
         self.history = StateHistory()  # wall clock: the state of each feature sample's instant (pairing.py)
         self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE,
                                                         also=self.history.add if cfg.clock == "wall" else None)
@@ -315,7 +314,7 @@ class ControllerService:
 
     @property
     def features_key(self) -> str:
-        return self.bus.key(keys.FEATURES_TWIN if self.cfg.features_source == "twin" else keys.FEATURES_VISION)
+        return self.bus.key(keys.features_key(self.cfg.features_source))
 
     def _tick_sim(self, run: Run | None) -> None:
         if run is None:

@@ -15,6 +15,7 @@ from services.experiment.config import METHODS
 from services.flags import given
 from services.options import check_twin_cameras, check_twin_physics, physics_option, ray_option
 from services.tuned import merged
+from services.core.choices import FEATURE_SOURCES
 
 
 def parse_cases(text: str | None, count: int) -> list[int]:
@@ -107,7 +108,7 @@ def parameter_options(func):
 @click.option("--via-bus", is_flag=True,
               help="Run through the real services on sim clock (router, robot-io, estimator, controller), one case "
                    "after the other; ours and ours-offline only.")
-@click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
+@click.option("--features", "features_source", type=click.Choice(FEATURE_SOURCES), default="twin", show_default=True,
               help="What the controller sees: the twin's ground truth, or the twin's camera through dlo vision's "
                    "pipeline (in process; through occlusion its features are partly predicted). Scored on the truth.")
 @physics_option(None, "the goals file's")

@@ -13,7 +13,7 @@ from schemas.tasks import TaskName
 from services.controller.config import ControllerConfig
 from services.baselines.mppi import MPPIConfig
 from services.estimator.adaptive import OnlineConfig
-from services.core.choices import PhysicsName
+from services.core.choices import FeatureSource, PhysicsName
 from services.core.pose_servo import PoseServo
 from services.experiment.realism import Realism
 from services.experiment.vision_loop import VisionLoopConfig
@@ -42,7 +42,7 @@ class EvalConfig(BaseModel):
     mpc: MPPIConfig = Field(default_factory=MPPIConfig, description="fkm-mpc: the sampling MPC on the forward model")
     physics: PhysicsName | None = Field(None, description="the twin's engine (services/robot_io/physics.py); "
                                                          "None: the goals file's")
-    features: Literal["twin", "vision"] = Field("twin", description="what the controller sees: the twin's ground "
+    features: FeatureSource = Field("twin", description="what the controller sees: the twin's ground "
                                                                  "truth, or its camera through dlo vision's pipeline")
     vision: VisionLoopConfig = Field(default_factory=VisionLoopConfig, description="features=vision: camera and pipeline")
     tolerance_m: float = Field(TOLERANCE_M, gt=0, description="success: final task error under this, m (the paper: 5 cm)")

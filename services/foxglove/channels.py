@@ -14,7 +14,7 @@ import foxglove
 from foxglove.channels import SceneUpdateChannel
 
 from schemas.export import json_schema_bytes
-from schemas.keys import FEATURES_TWIN, FEATURES_VISION, GOAL, GOAL_RESPONSE, ROBOT_STATE, message_for_key
+from schemas.keys import GOAL, GOAL_RESPONSE, ROBOT_STATE, features_key, message_for_key
 from services.foxglove.scene import shape_scene
 
 SCENE_SUFFIX = "foxglove/scene"
@@ -34,7 +34,7 @@ class FoxgloveFeed:
 
     def __init__(self, context: foxglove.Context, features: str = "twin"):
         self.context = context
-        self.features_suffix = (FEATURES_TWIN if features == "twin" else FEATURES_VISION).suffix
+        self.features_suffix = features_key(features).suffix
         self._channels: dict[str, foxglove.Channel] = {}
         self._scenes: dict[str, SceneUpdateChannel] = {}
         self._goal: dict[str, dict] = {}     # rig → the newest goal shape (accepted ones stay drawn)

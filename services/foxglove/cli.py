@@ -10,9 +10,10 @@ import click
 
 from schemas.keys import DEFAULT_RIG
 from services.options import bus_options
+from services.core.choices import FEATURE_SOURCES
 
 LAYOUT = Path(__file__).resolve().parents[2] / "deploy" / "foxglove" / "dlo-layout.json"
-features_option = click.option("--features", type=click.Choice(["twin", "vision"]), default="twin", show_default=True,
+features_option = click.option("--features", type=click.Choice(FEATURE_SOURCES), default="twin", show_default=True,
                                help="Which feature positions the 3D scene draws.")
 
 

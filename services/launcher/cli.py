@@ -22,10 +22,11 @@ from services.launcher.stack import (StackError, default_run_dir, features_varia
 from services.launcher.supervisor import ROOT, Supervisor
 from services.options import bus_options, check_twin_cameras, check_twin_physics, physics_option
 from services.processes import DLO_COMMAND
+from services.core.choices import CLOCKS, FEATURE_SOURCES
 
 compose_option = click.option("--compose", "compose_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
                               default=DEFAULT_COMPOSE, show_default=False, help="Stack description (default deploy/compose.yaml).")
-features_option = click.option("--features", "features_source", type=click.Choice(["twin", "vision"]), default="twin",
+features_option = click.option("--features", "features_source", type=click.Choice(FEATURE_SOURCES), default="twin",
                                show_default=True,
                                help="vision: vision in the loop, robot_io renders camera frames, `dlo vision` detects the "
                                     "markers and the controller follows its features instead of the twin's ground truth "
@@ -62,7 +63,7 @@ def print_state(state: dict) -> None:
 
 @click.command()
 @click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True)
-@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
+@click.option("--clock", type=click.Choice(CLOCKS), default="wall", show_default=True,
               help="wall: real time at 10 Hz; sim: the twin steps in lockstep with the controller.")
 @click.option("--dlo", "dlo_name", default="test", show_default=True, help="The twin's object (see `dlo goals make --help`).")
 @click.option("--dlo-seed", type=click.IntRange(0), default=None,
@@ -191,7 +192,7 @@ def _free_endpoint() -> str:
 
 @click.command()
 @click.option("--task", type=click.Choice(["2d", "3d", "real2d"]), default="2d", show_default=True)
-@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True)
+@click.option("--clock", type=click.Choice(CLOCKS), default="wall", show_default=True)
 @click.option("--dlo", "dlo_name", default="test", show_default=True, help="The twin's object.")
 @click.option("--dlo-seed", type=click.IntRange(0), default=None,
               help="The twin's object drawn with this seed (as `dlo up --dlo-seed`; overrides --dlo).")

@@ -330,7 +330,7 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
             core.forget()
         return
     state = states.near(inputs.state_seq, log_time_ns)
-    feats = features[keys.FEATURES_TWIN.suffix if cfg.features_source == "twin" else keys.FEATURES_VISION.suffix]
+    feats = features[keys.features_key(cfg.features_source).suffix]
     feats = feats.near(inputs.features_seq, log_time_ns)
     if state is None or feats is None:
         goal.notes.append(f"tick {status.tick}: its {'robot state' if state is None else 'features'} was not recorded")

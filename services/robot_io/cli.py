@@ -13,6 +13,7 @@ from schemas.tasks import DEFAULT_FEATURES, TASKS
 from services.options import bus_options, check_twin_cameras, check_twin_physics, physics_option, ray_option, realtime_option
 from services.robot_io.goals import MOTION_S
 from services.robot_io.options import dlo_options
+from services.core.choices import CLOCKS
 
 TASK = click.Choice(list(TASKS))
 
@@ -21,7 +22,7 @@ TASK = click.Choice(list(TASKS))
 @bus_options
 @click.option("--backend", default="twin", show_default=True, help="Robot backend (see services/robot_io/backends.py).")
 @click.option("--task", type=TASK, default="2d", show_default=True)
-@click.option("--clock", type=click.Choice(["wall", "sim"]), default="wall", show_default=True,
+@click.option("--clock", type=click.Choice(CLOCKS), default="wall", show_default=True,
               help="wall: a 10 Hz loop with a 0.25 s deadman (and a stop when the controller dies); sim: one 0.1 s step per command (lockstep).")
 @click.option("--feature-count", "m", type=click.IntRange(1, 64), default=DEFAULT_FEATURES, show_default=True,
               help="m, the features (markers) along the object (twin)")

@@ -25,7 +25,6 @@ import logging
 import queue
 import threading
 import time
-from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -41,13 +40,14 @@ from services.robot_io.command_gate import CommandGate
 from services.realtime import Realtime, enter_realtime
 from services.core.pose_servo import PoseServo, end_poses_reached, pose_velocity
 from services.robot_io.robot import AppliedAction, Robot, RobotState
+from services.core.choices import ClockName
 
 log = logging.getLogger("dlo.robot_io")
 
 
 class ServiceConfig(BaseModel):
     name: str = Field("robot_io", pattern=r"^[A-Za-z0-9_\-]+$")
-    clock: Literal["wall", "sim"] = "wall"
+    clock: ClockName = "wall"
     period_s: float = Field(CONTROL_PERIOD_S, gt=0, le=1.0, description="wall clock: loop period, s")
     deadman_s: float = Field(0.25, gt=0, le=5.0, description="wall clock: a command older than this is ignored, s")
     sim_max_age_s: float = Field(5.0, gt=0, le=60.0,
