@@ -37,7 +37,7 @@ def controller_settings(task: str) -> dict:
 SPATIAL_LIMITS = {"twist": {"enabled": True}, "stretch": {"enabled": True}, "approach": {"first_above_m": 0.5},
                   "stuck": {"min_time_left_s": 6.0}, "refusals": {"in_law": True}}
 """3D goals in sequence (chosen on the tuning objects random-5005 and random-5024, 60 goals each, in
-sequence; results/tuning/README.md): eq. 13 neither winds the object past 2.5 rad of twist nor stretches it
+sequence; results/README.md, "3D goals in sequence on other objects"): eq. 13 neither winds the object past 2.5 rad of twist nor stretches it
 past the rig's separation, the approach unwinds it and opens any goal over 50 cm away, and no recovery starts
 with under 6 s of the budget left. Refused directions are limits in the law (chosen on ood-5149 and ood-5038,
 40 goals each in sequence, results/tuning/3d-sequence-ood-*: 29 -> 37 and 38 -> 40 of 40; short stiff objects

@@ -5,7 +5,7 @@ Clocks:
   features of its step) triggers one tick at once, so the command is ready for robot_io's next step.
   When samples stop, the controller keeps ticking on its own drift-free 10 Hz schedule, commanding zero
   and saying why.
-- sim (lockstep, CONTRACTS.md): command seq k, then wait for the state with command_seq == k and the
+- sim (lockstep, as robot_io's service describes it): command seq k, then wait for the state with command_seq == k and the
   features of the same step; one 0.1 s step per tick, as fast as the loop runs.
 
 Whenever features, state or the estimator are missing or stale, the robot is told to hold still (wall) or

@@ -1,4 +1,4 @@
-"""Transitions as the estimator uses them: the dataset arrays of CONTRACTS.md, sliceable and translatable."""
+"""Transitions as the estimator uses them: the dataset arrays of services/robot_io/dataset.py, sliceable and translatable."""
 
 from __future__ import annotations
 

@@ -1,11 +1,11 @@
-"""The random-motion dataset `dlo collect` writes and `dlo train` reads (format: team/CONTRACTS.md).
+"""The random-motion dataset `dlo collect` writes and `dlo train` reads: one .npz of the arrays in ARRAYS.
 
     ds = load_dataset("data/train-2d.npz")
     ds.x.shape, ds.x_dot.shape, ds.r_dot.shape      # (N, m, l), (N, m, l), (N, n)
     ds.meta["objects"][ds.dlo_id[0]]["length_m"]
     problems = check_dataset(ds)                    # [] for a sound file
 
-Beyond the contract's arrays the file holds, per sample: `episode` (run from the straight start),
+Beyond the transitions (x, x_dot, r_dot, the end poses and the object of each) the file holds, per sample: `episode` (run from the straight start),
 `step` (control step within it; consecutive steps chain: x[i] + x_dot[i]·dt = x[i+1]),
 `grip_error_m` (N, 2) (each rod end's distance from its gripper at t, m) and `max_bend_rad` (N,)
 (largest joint bend from rest at t, rad).
