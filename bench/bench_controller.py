@@ -18,6 +18,12 @@ chain's get the same real-time scheduling (services/realtime.py), as `dlo up --r
   raw push chain: the shape with no query (the estimator takes each state and publishes Ĵ, the controller
              takes Ĵ and publishes its command), 25 ms after the raw chain's state: what a pushed Ĵ could reach.
 
+  stages:    what each measured tick's stages took, as its ControllerStatus.stages says (the controller times
+             them): prepare (checks, sample, score, request), the Jacobian query (within it the estimator's own
+             work, as its reply's compute_ms says, and the rest: transport, scheduling, JSON), the law, the
+             command's put; their sum against the tick's latency (state put -> command put, stamps): what is
+             left is the state's hop to the controller, its wake-up and the pairing before the tick acts.
+
 Targets (issue 17): latency p99 <= 2 ms, jitter p99 <= 1 ms, latency p99 <= 1.5 x the raw chain's. Exit 1 when
 one is missed (each miss is printed as a MISSES line).
 
@@ -234,6 +240,47 @@ def jitter(times: list[float], period_s: float = 0.1) -> list[float]:
     return [abs(b - a - period_s) for a, b in zip(times, times[1:])]
 
 
+STAGES = (("prepare_ms", "prepare: checks, sample, score, request"),
+          ("query_ms", "query: request put -> reply decoded"),
+          ("estimator_ms", "  the estimator's own work (its compute_ms)"),
+          ("transport_ms", "  the rest: transport, scheduling, JSON"),
+          ("law_ms", "law: GoalRun.decide"),
+          ("publish_ms", "publish: VelocityCommand built and put"),
+          ("sum_ms", "sum of the stages"),
+          ("tick_latency_ms", "sample arrival -> command (tick_latency_s)"),
+          ("latency_ms", "state put -> command put (stamps)"),
+          ("outside_ms", "state put -> command put, less the stages"))
+
+
+def stage_table(statuses: list[ControllerStatus], acting: list[VelocityCommand], stamps: dict[int, int]) -> dict:
+    """Per stage (STAGES), its times over the ticks of the commands `acting` (ms), from the statuses of those
+    ticks (their inputs.command_seq) that carry stages; `stamps`: each state's stamp_ns by seq."""
+    by_command = {s.inputs.command_seq: s for s in statuses
+                  if s.inputs is not None and s.inputs.command_seq is not None and s.stages is not None}
+    table: dict[str, list[float]] = {name: [] for name, _ in STAGES}
+    for c in acting:
+        status = by_command.get(c.seq)
+        if status is None:
+            continue
+        st = status.stages
+        timed = [st.prepare_ms, st.query_ms, st.law_ms, st.publish_ms]
+        if any(v is None for v in timed):
+            continue
+        total = sum(timed)
+        row = {"prepare_ms": st.prepare_ms, "query_ms": st.query_ms, "law_ms": st.law_ms,
+               "publish_ms": st.publish_ms, "sum_ms": total}
+        if st.estimator_ms is not None:
+            row["estimator_ms"], row["transport_ms"] = st.estimator_ms, st.query_ms - st.estimator_ms
+        if status.tick_latency_s is not None:
+            row["tick_latency_ms"] = status.tick_latency_s * 1000
+        if c.state_seq in stamps:
+            row["latency_ms"] = (c.stamp_ns - stamps[c.state_seq]) / 1e6
+            row["outside_ms"] = row["latency_ms"] - total
+        for name, value in row.items():
+            table[name].append(value)
+    return table
+
+
 def summarise(obs: Observer, ticks: int) -> dict:
     commands = [(t, VelocityCommand.model_validate_json(p)) for t, p in obs.commands]
     acting = [(t, c) for t, c in commands if c.goal_id == "bench" and c.state_seq is not None][:ticks + 1]
@@ -258,6 +305,7 @@ def summarise(obs: Observer, ticks: int) -> dict:
             "push_latency": [(c - s) * 1e-9 for s, c in push_put],
             "own_latency": [s.tick_latency_s for s in mine if s.tick_latency_s is not None],
             "holding": [s.reason for s in mine if s.phase == "holding"],
+            "stages": stage_table(mine, [c for _, c in acting], stamps),
             "nonzero": sum(1 for _, c in acting[:ticks + 1] if any(v != 0 for v in c.r_dot))}
 
 
@@ -293,6 +341,18 @@ def main() -> int:
     for name, values in rows:
         if values:
             print(f"{name:<46} {ms(percentile(values, 50))} {ms(percentile(values, 99))} {ms(max(values))}")
+    stages = r["stages"]
+    timed = len(stages["sum_ms"])
+    untimed = r["ticks"] + 1 - timed
+    print(f"\nstages of the ticks of {timed} of those {r['ticks'] + 1} commands, as their ControllerStatus.stages say"
+          + (f" (the other {untimed}: no stages in their status, or it was not seen)" if untimed else ""))
+    if timed:
+        print(f"{'stage':<46} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
+        for name, text in STAGES:
+            values = stages[name]
+            if values:
+                print(f"{text:<46} {percentile(values, 50):8.2f} {percentile(values, 99):8.2f} {max(values):8.2f}")
+        print("(percentiles of each row over the ticks: the rows' p50s need not add up)\n")
     lat99, jit99, raw99 = (percentile(r[k], 99) for k in ("latency", "jitter", "raw_latency"))
     checks = [(f"latency p99 {lat99 * 1000:.2f} ms, target <= {TARGET_LATENCY_P99_S * 1000:g} ms",
                lat99 <= TARGET_LATENCY_P99_S, lat99 / TARGET_LATENCY_P99_S),
@@ -308,6 +368,8 @@ def main() -> int:
                       "raw_latency_p99_ms": round(raw99 * 1000, 3),
                       "push_latency_p50_ms": round(percentile(r["push_latency"], 50) * 1000, 3),
                       "push_latency_p99_ms": round(percentile(r["push_latency"], 99) * 1000, 3), "holding_ticks": len(r["holding"]),
+                      "stages_p50_ms": {k: round(percentile(v, 50), 3) for k, v in stages.items() if v},
+                      "stages_p99_ms": {k: round(percentile(v, 99), 3) for k, v in stages.items() if v},
                       "realtime": args.realtime}))
     return 0 if all(met for _, met, _ in checks) else 1
 

@@ -220,6 +220,10 @@ class JacobianReply(Message):
     update_skipped: str = Field("", max_length=500, description="why this request's transition was not learned from")
     reset: bool = Field(False, description="the weights went back to the offline model before this reply (new goal)")
     tick: int | None = Field(None, ge=0, description="the request's tick, echoed")
+    compute_ms: Finite | None = Field(None, ge=0, description="how long the estimator worked on the request "
+                                                               "(JacobianServer.handle: the online update and Ĵ, a "
+                                                               "wait for its rehearsal included), ms; None: not "
+                                                               "measured")
 
     @model_validator(mode="after")
     def _shapes(self):
@@ -243,6 +247,30 @@ class TickInputs(BaseModel):
                                                             "was sent (None: held or ended instead)")
 
 
+class TickStages(BaseModel):
+    """What the stages of one controller tick took, ms (time.perf_counter_ns), from the moment the tick began
+    acting on a sample; a stage the tick did not reach is None. The stages do not overlap, so their sum is at
+    most the tick's latency (ControllerStatus.tick_latency_s): the rest is the wait from the sample's arrival
+    to the tick and the bookkeeping between the stages."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    prepare_ms: Finite = Field(ge=0, description="the checks, the sample (sample_of), the score and the Jacobian "
+                                                 "request built: up to the query (or the tick's end, when it got no "
+                                                 "further), ms")
+    query_ms: Finite | None = Field(None, ge=0, description="the Jacobian query on the bus: the request encoded and "
+                                                            "put, the first reply received and decoded (when none "
+                                                            "came: the wait until the query ended), ms")
+    estimator_ms: Finite | None = Field(None, ge=0, description="within query_ms, the estimator's own work as its "
+                                                                "reply says (JacobianReply.compute_ms; None: it did "
+                                                                "not say); query_ms - estimator_ms is the transport, "
+                                                                "the scheduling and the JSON of both ends, ms")
+    law_ms: Finite | None = Field(None, ge=0, description="the control law on the reply (GoalRun.decide), ms")
+    publish_ms: Finite | None = Field(None, ge=0, description="the tick's VelocityCommand built and put (a zero one "
+                                                              "on wall clock when the tick held or the goal ended), "
+                                                              "ms")
+
+
 class ControllerStatus(Message):
     kind: Literal["dlo.ControllerStatus/v1"] = "dlo.ControllerStatus/v1"
     phase: Literal["idle", "running", "holding", "succeeded", "failed", "cancelled"]
@@ -262,6 +290,8 @@ class ControllerStatus(Message):
     last_response: GoalResponse | None = Field(
         None, description="the answer to the latest goal received, repeated so a client that missed it can read it")
     inputs: TickInputs | None = Field(None, description="what this tick computed from (None: it used no sample)")
+    stages: TickStages | None = Field(None, description="what this tick's stages took (None: it acted on no sample, "
+                                                        "or it was recorded before ticks were timed)")
 
 
 class CameraFrame(Message):

@@ -13,6 +13,10 @@ is not stepped (sim), and the status says why. Every command is finite and withi
 tick (wall: its command would go out more than a period after the sample it was computed from, e.g. under
 CPU starvation) holds too rather than act on stale data. robot_io's liveliness token gone for a second ends the
 goal ("robot_io lost").
+
+A tick that acts on a sample times its stages with time.perf_counter_ns (prepare, the Jacobian query, the
+law, the command's put) and its status carries them (ControllerStatus.stages, TickStages), so every recording
+says where a tick's time went.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from schemas import keys
 from schemas.keys import health_key
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
                               GoalResponse, GoalShape, RobotRequest, ServiceHealth, TickInputs,
-                              VelocityCommand)
+                              TickStages, VelocityCommand)
 from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
 from services.bus.typed import Invalid, Latest, decode
@@ -44,6 +48,11 @@ from services.controller.validation import GoalRejected, goal_id_of, observed_le
 
 ROBOT_IO_GRACE_S = 1.0
 """robot_io's liveliness token gone this long ends the goal, s."""
+
+
+def _ms_since(t0_ns: int) -> float:
+    """Time since `t0_ns` (a time.perf_counter_ns()), ms: a tick's stages (TickStages) are timed so."""
+    return (time.perf_counter_ns() - t0_ns) / 1e6
 
 
 class Hold(Exception):
@@ -347,8 +356,10 @@ class ControllerService:
             return None, f"no feature positions for step {state.step} on {self.features_key} within {timeout:g} s"
         return self._fresh_observation()
 
-    def _hold(self, run: Run, reason: str, start: float, inputs: dict | None = None) -> None:
-        """No usable input this tick: zero velocity (wall) or no step (sim), and the reason in the status."""
+    def _hold(self, run: Run, reason: str, start: float, inputs: dict | None = None,
+              stages: dict | None = None) -> None:
+        """No usable input this tick: zero velocity (wall) or no step (sim), and the reason in the status;
+        `stages`: what the tick's stages took so far (TickStages fields), when it acted on a sample."""
         with self._lock:
             if self.run is not run:
                 return
@@ -361,29 +372,33 @@ class ControllerService:
             if start - run.holding_since_mono_s > self.cfg.give_up_after_s:
                 self._finish(False, f"could not act for {self.cfg.give_up_after_s:g} s: {reason}")
         if self.cfg.clock == "wall":
-            self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id)
-        self._publish_status(start, None, inputs)
+            self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id, stages=stages)
+        self._publish_status(start, None, inputs, stages)
 
     def _act(self, run: Run, obs: Observation, start: float) -> None:
-        """One tick of eq. 13 for a running goal."""
+        """One tick of eq. 13 for a running goal; its stages are timed from here (TickStages)."""
+        t0 = time.perf_counter_ns()
         run.inputs = None
+        stages: dict[str, float] = {}  # TickStages fields, filled as the tick goes
         try:
-            r_dot, sample = self._compute(run, obs)
+            r_dot, sample = self._compute(run, obs, t0, stages)
             age_s = time.monotonic() - obs.received_mono_s
             if self.cfg.clock == "wall" and r_dot is not None and age_s > self.cfg.period_s:
                 raise Hold(f"overrun: the command would act on a sample {age_s * 1000:.0f} ms old "
                            f"(period {self.cfg.period_s * 1000:.0f} ms); holding rather than acting on stale data")
         except Hold as h:
-            self._hold(run, str(h), start, run.inputs)
+            stages.setdefault("prepare_ms", _ms_since(t0))
+            self._hold(run, str(h), start, run.inputs, stages)
             return
         except Abort as a:
+            stages.setdefault("prepare_ms", _ms_since(t0))
             with self._lock:
                 if self.run is run:
                     self._finish(False, str(a))
             if self.cfg.clock == "wall":
-                self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id)
+                self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id, stages=stages)
                 self._stop_now = False
-            self._publish_status(start, None, run.inputs)
+            self._publish_status(start, None, run.inputs, stages)
             return
         with self._lock:
             if self.run is not run:  # replaced or cancelled meanwhile: its command must not go out
@@ -398,16 +413,19 @@ class ControllerService:
                 self.phase, self.reason = "running", ""
                 run.core.accept(sample)
         if r_dot is not None:
-            self._publish_command(r_dot, run.core.goal.goal_id, run.inputs)
+            self._publish_command(r_dot, run.core.goal.goal_id, run.inputs, stages)
             run.inputs["command_seq"] = self.seq
             if self.cfg.clock == "sim":
                 self._pending_seq = self.seq
         elif self.cfg.clock == "wall":
-            self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id)
+            self._publish_command(np.zeros(self.spec.n), run.core.goal.goal_id, stages=stages)
             self._stop_now = False
-        self._publish_status(start, time.monotonic() - obs.received_mono_s, run.inputs)
+        self._publish_status(start, time.monotonic() - obs.received_mono_s, run.inputs, stages)
 
-    def _compute(self, run: Run, obs: Observation) -> tuple[np.ndarray | None, Sample]:
+    def _compute(self, run: Run, obs: Observation, t0_ns: int,
+                 stages: dict[str, float]) -> tuple[np.ndarray | None, Sample]:
+        """ṙ of this tick (None: the goal ended) and its sample; `stages` gets the TickStages fields of the
+        stages it went through (prepare from `t0_ns`, a time.perf_counter_ns(); the query; the law)."""
         state, feats = obs.state, obs.features
         if state.fault:
             # clearing the fault must not resume this goal's motion: it ends here, and motion needs a new goal
@@ -429,20 +447,28 @@ class ControllerService:
         ended = run.core.observe(goal_time_s, sample.positions)
         self.last_error_m = run.core.error_m
         if ended:
+            stages["prepare_ms"] = _ms_since(t0_ns)
             return None, sample
         request = run.core.request(sample)
         request.tick = self.tick_count + 1  # this tick's status will carry that number
         run.inputs["reached"] = "queried"
+        stages["prepare_ms"] = _ms_since(t0_ns)
+        t_ns = time.perf_counter_ns()
         reply = self.bus.query(keys.JACOBIAN, request, timeout_s=self.cfg.query_timeout_s)
+        stages["query_ms"] = _ms_since(t_ns)
         if reply is None:
             raise Hold(f"estimator: no reply within {self.cfg.query_timeout_s * 1000:.0f} ms "
                        "(is `dlo estimator` running?)")
         if isinstance(reply, Invalid):
             raise Hold(f"estimator: bad reply: {reply.error}")
+        stages["estimator_ms"] = reply.compute_ms
+        t_ns = time.perf_counter_ns()
         try:
             r_dot = run.core.decide(sample, reply, goal_time_s)
         except NoCommand as e:
             raise Hold(str(e)) from None
+        finally:
+            stages["law_ms"] = _ms_since(t_ns)
         run.inputs["reached"] = "commanded"
         if run.core.stepper.stage != run.logged_stage:
             run.logged_stage = run.core.stepper.stage
@@ -461,8 +487,11 @@ class ControllerService:
 
     # -- output ----------------------------------------------------------------------------------------------
 
-    def _publish_command(self, r_dot: np.ndarray, goal_id: str, inputs: dict | None = None) -> None:
-        """`inputs`: the tick's TickInputs fields, when the command was computed from a state and features."""
+    def _publish_command(self, r_dot: np.ndarray, goal_id: str, inputs: dict | None = None,
+                         stages: dict | None = None) -> None:
+        """`inputs`: the tick's TickInputs fields, when the command was computed from a state and features;
+        `stages`: the tick's TickStages fields, which get the time this took (publish_ms)."""
+        t_ns = time.perf_counter_ns()
         if not is_safe_command(r_dot, self.bounds):  # the last gate: nothing unsafe leaves
             self.log.error("refusing to send an unsafe command %s; sending zero", r_dot)
             r_dot = np.zeros(self.spec.n)
@@ -472,10 +501,14 @@ class ControllerService:
                                              r_dot=[float(v) for v in r_dot], duration_s=self.cfg.period_s,
                                              computed_ns=time.time_ns(), state_seq=(inputs or {}).get("state_seq"),
                                              features_seq=(inputs or {}).get("features_seq")))
+        if stages is not None:
+            stages["publish_ms"] = _ms_since(t_ns)
 
-    def _publish_status(self, start: float, latency_s: float | None, inputs: dict | None = None) -> None:
+    def _publish_status(self, start: float, latency_s: float | None, inputs: dict | None = None,
+                        stages: dict | None = None) -> None:
         """Status of this tick; `latency_s`: from the arrival of the sample acted on to its command, s;
-        `inputs`: what the tick computed from (TickInputs fields)."""
+        `inputs`: what the tick computed from (TickInputs fields); `stages`: what its stages took (TickStages
+        fields)."""
         period = (start - self._last_tick_mono_s) if self._last_tick_mono_s is not None else None
         self._last_tick_mono_s = start
         self.tick_count += 1
@@ -491,5 +524,6 @@ class ControllerService:
                 task_error_m=self.last_error_m, elapsed_s=max(0.0, elapsed), tick=self.tick_count,
                 tick_period_s=period, tick_latency_s=latency_s, reason=self.reason[:1000],
                 last_outcome=self.last_outcome, last_response=self.last_response,
-                inputs=TickInputs(**inputs) if inputs else None)
+                inputs=TickInputs(**inputs) if inputs else None,
+                stages=TickStages(**stages) if stages else None)
         self.status_pub.put(status)

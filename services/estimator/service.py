@@ -1,9 +1,9 @@
 """The estimator service: answers JacobianRequest with JacobianReply on the JACOBIAN queryable.
 
 The answers are services/estimator/jacobian_server.py's (the online update, then Ĵ^c; resets on a new goal
-id); this shell republishes every request and reply for the recorder, rehearses the next request, and keeps
-the adapted weights in a state file (saved periodically and on exit, resumed on start when they belong to
-the same offline model).
+id); this shell times each answer (JacobianReply.compute_ms), republishes every request and reply for the
+recorder, rehearses the next request, and keeps the adapted weights in a state file (saved periodically and
+on exit, resumed on start when they belong to the same offline model).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from pydantic import BaseModel, Field
 
 from schemas import keys
 from schemas.base import settings_record
+from schemas.messages import JacobianReply, JacobianRequest
 from schemas.tasks import TaskName
 from services.bus.config import BusConfig
 from services.bus.lifecycle import run_service
@@ -30,6 +31,15 @@ from services.realtime import Realtime, Rehearsal
 def default_state_file(rig: str, task: str) -> Path:
     root = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
     return root / "dlo" / f"estimator-{rig}-{task}.npz"
+
+
+def timed_answer(server: JacobianServer, request: JacobianRequest | Invalid) -> JacobianReply:
+    """`server`'s reply to `request`, saying how long `server.handle` took (compute_ms, by
+    time.perf_counter_ns): what the controller's query took beyond it is the transport and the scheduling."""
+    t_ns = time.perf_counter_ns()
+    reply = server.handle(request)
+    reply.compute_ms = (time.perf_counter_ns() - t_ns) / 1e6
+    return reply
 
 
 class EstimatorConfig(BaseModel):
@@ -76,7 +86,7 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
 
         def served(request):
             rehearsal.arrived(time.monotonic())
-            return server.handle(request)
+            return timed_answer(server, request)
 
         def logged(request, reply):
             if isinstance(request, Invalid):
