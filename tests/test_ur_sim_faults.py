@@ -134,11 +134,16 @@ def test_a_goal_through_the_real_library_and_the_stand_in_is_reached(stack):
 
 
 def test_a_protective_stop_mid_goal(stack):
-    stack.fault_mid_goal(("protective-stop", "collision"), "protective stop")
-    assert stack.clear().returncode == 1 and stack.status()["safety_mode"] == "PROTECTIVE_STOP"  # a clear never unlocks
-    early = stack.unlock()  # within UR's 5 s of the stop: robot_io refuses before the dashboard is asked
+    goal_id, t0 = stack.moving_goal()
+    send_fault(stack.host, "protective-stop", "collision")
+    stack.assert_stopped_within(t0)
+    # first, well within UR's 5 s of the stop (the checks below take seconds on a loaded machine): robot_io
+    # refuses the unlock before the dashboard is asked
+    early = stack.unlock()
     assert early.returncode == 1 and "5 s after the stop" in early.stderr, early.stdout + early.stderr
     assert stack.status()["safety_mode"] == "PROTECTIVE_STOP"
+    stack.assert_failed(goal_id, "protective stop")
+    assert stack.clear().returncode == 1 and stack.status()["safety_mode"] == "PROTECTIVE_STOP"  # a clear never unlocks
     assert wait_until(lambda: stack.unlock().returncode == 0, 20.0, poll_s=1.0)
     assert stack.status()["safety_mode"] == "NORMAL" and stack.status()["program_running"]
     stack.assert_new_goal_reached()
