@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.tasks import task_spec
-from services.core.kinematics import (end_twists, integrate_pose, quat_from_rotvec, quat_from_yaw,
+from services.core.kinematics import (cross3, end_twists, integrate_pose, quat_from_rotvec, quat_from_yaw,
                                           quat_multiply, rotvec_from_quat, task_vector, x_axis, yaw_from_quat)
 from services.robot_io.motion import MotionConfig, RandomMotion, acceptable, region_violation
 
@@ -64,3 +64,11 @@ def test_random_motion_holds_each_velocity_and_stays_in_bounds():
     before = motion.next(ends, quats)
     motion.reject()
     assert not np.array_equal(motion.next(ends, quats), before)
+
+
+def test_cross3_is_np_cross_to_the_bit():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(2000, 3)) * rng.uniform(1e-6, 10, size=(2000, 1))
+    b = rng.normal(size=(2000, 3))
+    assert all(np.array_equal(cross3(x, y), np.cross(x, y)) for x, y in zip(a, b))
+    assert np.array_equal(cross3(np.array([1.0, 0, 0]), np.array([0, 1.0, 0])), [0, 0, 1.0])

@@ -19,7 +19,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskSpec
-from services.core.kinematics import task_vector, x_axis, y_axis
+from services.core.kinematics import cross3, task_vector, x_axis, y_axis
 
 
 class TwistLimit(BaseModel):
@@ -40,13 +40,13 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _transport(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """`v` turned by the smallest rotation that takes unit vector `a` onto unit vector `b` (Rodrigues)."""
-    axis = np.cross(a, b)
+    axis = cross3(a, b)
     s = float(np.linalg.norm(axis))
     if s < 1e-12:
         return v
     k = axis / s
     c = float(a @ b)
-    return v * c + np.cross(k, v) * s + k * float(k @ v) * (1.0 - c)
+    return v * c + cross3(k, v) * s + k * float(k @ v) * (1.0 - c)
 
 
 def wrapped_twist_rad(positions: np.ndarray, ends_pos: np.ndarray, ends_quat: np.ndarray) -> float:
@@ -61,7 +61,7 @@ def wrapped_twist_rad(positions: np.ndarray, ends_pos: np.ndarray, ends_quat: np
         normal = _transport(normal, a, b)
     t1, y1 = tangents[-1], y_axis(ends_quat[1])
     normal = normal - t1 * float(t1 @ normal)
-    return float(np.arctan2(float(np.cross(normal, y1) @ t1), float(normal @ y1)))
+    return float(np.arctan2(float(cross3(normal, y1) @ t1), float(normal @ y1)))
 
 
 def unwrapped_twist_rad(previous_rad: float, wrapped_rad: float) -> float:

@@ -32,6 +32,14 @@ def task_vector(task: TaskSpec, twists: np.ndarray) -> np.ndarray:
     return np.array([twists[end, AXIS_INDEX[a]] for end, axes in enumerate(task.end_axes) for a in axes])
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors: the products and differences np.cross forms, so the same bits, without its
+    generality's overhead (about 30 µs a call; the twist's parallel transport makes ten a tick)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b of x y z w quaternions (broadcasts over leading axes)."""
     ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
