@@ -17,8 +17,8 @@ from schemas import keys
 from schemas.messages import ControllerStatus, GoalShape, JacobianReply, JacobianRequest
 from services.bus.inbox import Inbox
 from services.estimator.service import EstimatorConfig, serve
-from tests.conftest import wait_until
-from tests.test_controller_service import controller_thread, inboxes, make_plant, send
+from conftest import wait_until
+from test_controller_service import controller_thread, inboxes, make_plant, send
 
 TICKS = 15
 """acting ticks each test looks at"""
