@@ -133,3 +133,19 @@ def test_models_build_collects_then_trains_then_evaluates(tmp_path, monkeypatch)
     collect = calls[0]
     assert collect[collect.index("--dlo") + 1] == "test" and collect[collect.index("--seed") + 1] == "5"
     assert str(tmp_path / "m" / "rbfn-3d.pt") in calls[1] and "--width-scale" in calls[1]
+
+
+def test_models_build_on_mujoco_names_its_files_apart_from_the_shipped_ones(tmp_path, monkeypatch):
+    import services.estimator.cli as cli
+
+    calls = []
+    monkeypatch.setattr(cli, "_dlo", lambda *args: calls.append(args))
+    r = CliRunner().invoke(main, ["models", "build", "--task", "2d", "--physics", "mujoco", "--data-dir", str(tmp_path),
+                                  "--out-dir", str(tmp_path / "m")])
+    assert r.exit_code == 0, r.output
+    collects = [c for c in calls if c[0] == "collect"]
+    assert [c[c.index("--physics") + 1] for c in collects] == ["mujoco", "mujoco"]
+    assert [c[c.index("--out") + 1] for c in collects] == [str(tmp_path / "train-2d-mujoco.npz"),
+                                                           str(tmp_path / "test-2d-mujoco.npz")]
+    train = next(c for c in calls if c[0] == "train")
+    assert train[train.index("--out") + 1] == str(tmp_path / "m" / "rbfn-2d-mujoco.pt")

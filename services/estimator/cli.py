@@ -13,7 +13,8 @@ import numpy as np
 
 from schemas.tasks import TASKS
 from services.flags import given_fields
-from services.options import bus_options, realtime_option
+from services.core.choices import DEFAULT_PHYSICS
+from services.options import bus_options, physics_option, realtime_option
 from services.processes import DLO_COMMAND
 from services.realtime import Realtime
 
@@ -238,29 +239,37 @@ def _dlo(*args: str) -> None:
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
 @click.option("--reuse-data", is_flag=True, help="Skip `dlo collect` for data files that exist already.")
-def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, workers, reuse_data):
+@physics_option()
+def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, workers, reuse_data, physics):
     """Rebuild the shipped models: `dlo collect` (training and held-out objects), then `dlo train`.
+
+    With --physics mujoco the data comes from the MuJoCo twin and the files are named <name>-mujoco
+    (data/train-2d-mujoco.npz, rbfn-2d-mujoco.pt), so the shipped PyBullet-trained models stay as they are.
 
     \b
     Examples:
       dlo models build                       # all three tasks (2d takes minutes, 3d longer)
       dlo models build --task 2d --reuse-data
+      dlo models build --task 2d --physics mujoco --out-dir results/reverse-2d   trained on MuJoCo's objects
     """
     from services.estimator.model import MODELS_DIR
 
     out_dir = out_dir or MODELS_DIR
+    suffix = "" if physics == DEFAULT_PHYSICS else f"-{physics}"
     for task in tasks or ("2d", "3d", "real2d"):
         files = {}
         for which in ("train", "test"):
-            path = data_dir / f"{which}-{task}.npz"
+            path = data_dir / f"{which}-{task}{suffix}.npz"
             files[which] = path
             if not (reuse_data and path.exists()):
                 count = samples_per_dlo if which == "train" else test_samples
                 _dlo("collect", "--task", task, "--dlo", which, "--samples-per-dlo", str(count),
-                     "--seed", str(seed if which == "train" else seed + 1), "--workers", str(workers), "--out", str(path))
+                     "--seed", str(seed if which == "train" else seed + 1), "--workers", str(workers),
+                     "--physics", physics, "--out", str(path))
+        model = out_dir / f"rbfn-{task}{suffix}.pt"
         _dlo("train", "--data", str(files["train"]), "--val-data", str(files["test"]), "--seed", str(seed),
-             *SHIPPED_TRAINING[task], "--out", str(out_dir / f"rbfn-{task}.pt"))
-        _dlo("model", "eval", "--task", task, "--model", str(out_dir / f"rbfn-{task}.pt"), "--data", str(files["test"]))
+             *SHIPPED_TRAINING[task], "--out", str(model))
+        _dlo("model", "eval", "--task", task, "--model", str(model), "--data", str(files["test"]))
 
 
 @click.command()
