@@ -1,13 +1,17 @@
 #!/bin/sh
-# Issue 25's transfer experiment (not yet run in full: the lead schedules it). The shipped models, trained on
-# PyBullet data only, control the MuJoCo twin's objects: the headline sweeps' 10 objects (--dlo random --seed 1),
-# 100 goals each made on MuJoCo, ours, ours w/o online and WLS. Then the same three methods on PyBullet for the
-# same objects: resuming results/sweep-2d|3d runs only the methods they lack. Resumable, from the repository root.
-# CPU estimates from this session's small runs (loaded machine): MuJoCo 2.3 s a case in 2D, 5.5 s in 3D;
-# PyBullet (the headline sweeps) 5.9 and 9.3 s. So about 1.9 + 4.6 h of CPU for the MuJoCo sweeps and
-# 3.3 + 5.2 h for the PyBullet methods added; with 2 workers, half that in wall time.
+# Issue 25's transfer experiment, as it ran (from the repository root; each step resumable: a sweep given the
+# same --out runs only what is missing, `dlo eval --resume` keeps an interrupted run's cases).
 set -e
-.venv/bin/dlo sweep --task 2d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --dlo random --seed 1 --workers 2 --quiet --out results/transfer-2d
-.venv/bin/dlo sweep --task 3d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --dlo random --seed 1 --workers 2 --quiet --out results/transfer-3d
-.venv/bin/dlo sweep --task 2d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --dlo random --seed 1 --workers 2 --quiet --out results/sweep-2d
-.venv/bin/dlo sweep --task 3d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --dlo random --seed 1 --workers 2 --quiet --out results/sweep-3d
+# The shipped models, trained on PyBullet data only, control the MuJoCo twin's objects: the headline sweeps'
+# 10 objects (--dlo random --seed 1: random-1000 to random-1009), 100 goals each made on MuJoCo, ours, ours
+# w/o online and WLS, every goal from the straight start.
+.venv/bin/dlo sweep --task 2d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --dlo random --seed 1 --workers 2 --out results/transfer-2d
+.venv/bin/dlo sweep --task 3d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --dlo random --seed 1 --workers 2 --out results/transfer-3d
+# How wrong the shipped model is on each of those objects in each engine, offline and learning online along the
+# same random motion, beside each object's successes.
+.venv/bin/python results/transfer_model_error.py --task 2d --samples 2000 --sweep results/transfer-2d --out results/transfer-2d/model-error
+.venv/bin/python results/transfer_model_error.py --task 3d --samples 2000 --sweep results/transfer-3d --out results/transfer-3d/model-error
+# The reverse: an RBFN trained on the MuJoCo twin's objects controls PyBullet's held-out object, Table II's goals.
+.venv/bin/dlo models build --task 2d --physics mujoco --workers 1 --out-dir results/reverse-2d
+.venv/bin/dlo eval --task 2d --method ours --goals results/goals-2d.json --model results/reverse-2d/rbfn-2d-mujoco.pt --workers 1 --quiet --out results/reverse-2d/ours
+.venv/bin/dlo eval --task 2d --method ours-offline --goals results/goals-2d.json --model results/reverse-2d/rbfn-2d-mujoco.pt --workers 1 --quiet --out results/reverse-2d/ours-offline
