@@ -6,12 +6,23 @@ set -e
 # 10 objects (--dlo random --seed 1: random-1000 to random-1009), 100 goals each made on MuJoCo, ours, ours
 # w/o online and WLS, every goal from the straight start.
 .venv/bin/dlo sweep --task 2d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --dlo random --seed 1 --workers 2 --out results/transfer-2d
-.venv/bin/dlo sweep --task 3d --objects 10 --goals-per-object 100 --methods ours,ours-offline,wls --physics mujoco --dlo random --seed 1 --workers 2 --out results/transfer-3d
+# 3D as run: the first 6 of the 10 objects, ours and ours w/o online (WLS, 16 s a goal in 3D, and objects 6-9 did
+# not fit the session); the full set resumes from what is there with --objects 10 --methods ours,ours-offline,wls.
+.venv/bin/dlo sweep --task 3d --objects 6 --goals-per-object 100 --methods ours,ours-offline --physics mujoco --dlo random --seed 1 --workers 2 --out results/transfer-3d
 # How wrong the shipped model is on each of those objects in each engine, offline and learning online along the
 # same random motion, beside each object's successes.
 .venv/bin/python results/transfer_model_error.py --task 2d --samples 2000 --sweep results/transfer-2d --out results/transfer-2d/model-error
-.venv/bin/python results/transfer_model_error.py --task 3d --samples 2000 --sweep results/transfer-3d --out results/transfer-3d/model-error
+.venv/bin/python results/transfer_model_error.py --task 3d --objects 6 --samples 2000 --sweep results/transfer-3d --out results/transfer-3d/model-error
 # The reverse: an RBFN trained on the MuJoCo twin's objects controls PyBullet's held-out object, Table II's goals.
 .venv/bin/dlo models build --task 2d --physics mujoco --workers 1 --out-dir results/reverse-2d
 .venv/bin/dlo eval --task 2d --method ours --goals results/goals-2d.json --model results/reverse-2d/rbfn-2d-mujoco.pt --workers 1 --quiet --out results/reverse-2d/ours
 .venv/bin/dlo eval --task 2d --method ours-offline --goals results/goals-2d.json --model results/reverse-2d/rbfn-2d-mujoco.pt --workers 1 --quiet --out results/reverse-2d/ours-offline
+# Each model's error on the held-out object in each engine (3000 samples of random motion each).
+for physics in pybullet mujoco; do
+  .venv/bin/dlo collect --task 2d --dlo test --samples-per-dlo 3000 --seed 1 --physics $physics --workers 1 --out data/test-2d-$physics-3k.npz
+done
+for physics in pybullet mujoco; do
+  for model in services/estimator/models/rbfn-2d.pt results/reverse-2d/rbfn-2d-mujoco.pt; do
+    printf '%s on %s: ' $model $physics; .venv/bin/dlo model eval --task 2d --model $model --data data/test-2d-$physics-3k.npz
+  done
+done > results/reverse-2d/model-error.txt
