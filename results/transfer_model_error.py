@@ -70,12 +70,13 @@ def online_error(task: str, data: Path, floor_m_s: float = 1e-3) -> dict:
             "online_updates_last_episode": est.update_count}
 
 
-def sweep_successes(sweep: Path, k: int) -> dict[str, int]:
-    """Successes per method of object k in the sweep `sweep` ({} when it has none yet)."""
+def sweep_successes(sweep: Path, k: int) -> dict[str, str]:
+    """Successes per method of object k in the sweep `sweep`, with their average task error ({} when it has none
+    yet)."""
     found = {}
     for summary in sorted(sweep.glob(f"runs/*/obj-{k}/summary.json")):
         s = json.loads(summary.read_text())
-        found[s["method"]] = s["successes"]
+        found[s["method"]] = f"{s['successes']} ({s['avg_task_error_cm']:.3f} cm)"
     return found
 
 
@@ -108,7 +109,7 @@ def main() -> int:
     methods = sorted({m for k in range(a.objects) for m in (sweep_successes(a.sweep, k) if a.sweep else {})})
     lines = [f"Shipped {a.task} model's relative error ‖ẋ − Ĵṙ‖/‖ẋ‖, {a.samples} samples of random motion per object "
              f"and engine (`dlo collect --seed {a.data_seed}`), mean (median)" +
-             (f"; successes of {a.sweep} (MuJoCo) beside" if a.sweep else ""), "",
+             (f"; beside, each method's successes in {a.sweep} (MuJoCo) and their average task error" if a.sweep else ""), "",
              "| object | PyBullet offline | PyBullet online | MuJoCo offline | MuJoCo online | MuJoCo − PyBullet "
              "(offline mean) |" + "".join(f" {m} |" for m in methods),
              "|---|---|---|---|---|---|" + "---|" * len(methods)]
