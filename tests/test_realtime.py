@@ -55,7 +55,9 @@ def test_a_loop_service_started_with_realtime_says_what_it_got(router, bus, tmp_
     try:
         assert bus.wait_alive("estimator", 60.0)
     finally:
-        code = stop_process(proc)
+        # SCHED_FIFO is inherited by the session's threads: on 2 cores under the parallel suite its close
+        # has taken over 5 s (it logged "stopped", then was killed); it must still end by itself.
+        code = stop_process(proc, timeout_s=30.0)
         out = proc.stdout.read().decode(errors="replace")
     assert code == 0, out
     lines = [line for line in out.splitlines() if "--realtime:" in line]
