@@ -11,7 +11,8 @@ sweep, so a reader sees whether online updating helps more where the offline mod
 
 Writes model-error.jsonl (one `dlo model eval` line per object and engine, with the object and the engine) and
 table.md. Resumable: the objects and engines that model-error.jsonl already holds for the same --samples and
---data-seed are kept, so re-running once the sweep has more runs only re-writes the table. The objects are the sweep's: object k of `dlo sweep --dlo random --seed S` is random-(S·1000 + k).
+--data-seed are kept, so re-running once the sweep has more runs only re-writes the table. The objects are the
+sweep's: object k of `dlo sweep --dlo random --seed S` is random-(S·1000 + k).
 """
 
 from __future__ import annotations
@@ -26,46 +27,46 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-DLO = [sys.executable, "-m", "services.cli"]
+sys.path.insert(0, str(ROOT))
+
+from services.estimator.adaptive import OnlineConfig, load_adaptive  # noqa: E402
+from services.estimator.core import relative_errors  # noqa: E402
+from services.estimator.samples import load_samples  # noqa: E402
+from services.processes import DLO_COMMAND  # noqa: E402
+from services.tuned import online_settings  # noqa: E402
+
 ENGINES = ("pybullet", "mujoco")
 
 
 def model_error(task: str, dlo: str, physics: str, samples: int, seed: int, scratch: Path) -> dict:
     data = scratch / f"{task}-{dlo}-{physics}.npz"
-    subprocess.run([*DLO, "collect", "--task", task, "--dlo", dlo, "--samples-per-dlo", str(samples), "--seed",
+    subprocess.run([*DLO_COMMAND, "collect", "--task", task, "--dlo", dlo, "--samples-per-dlo", str(samples), "--seed",
                     str(seed), "--physics", physics, "--workers", "1", "--out", str(data)],
                    cwd=ROOT, check=True, capture_output=True)
-    out = subprocess.run([*DLO, "model", "eval", "--task", task, "--data", str(data)], cwd=ROOT, check=True,
+    out = subprocess.run([*DLO_COMMAND, "model", "eval", "--task", task, "--data", str(data)], cwd=ROOT, check=True,
                          capture_output=True, text=True).stdout
     return {"object": dlo, "physics": physics, **json.loads(out.strip().splitlines()[-1]), **online_error(task, data)}
 
 
 def online_error(task: str, data: Path, floor_m_s: float = 1e-3) -> dict:
-    """Mean and median of ‖ẋ − Ĵṙ‖/‖ẋ‖ over the samples with ‖ẋ‖ ≥ `floor_m_s` (as `dlo model eval`), Ĵ of each
+    """Mean and median of ‖ẋ − Ĵṙ‖/‖ẋ‖ over the samples with ‖ẋ‖ > `floor_m_s` (as `dlo model eval`), Ĵ of each
     sample from the weights the update learnt on the samples before it in its episode (the transition into a
     state applied at that state, as the estimator service does)."""
-    sys.path.insert(0, str(ROOT))
-    from services.estimator.adaptive import OnlineConfig, load_adaptive
-    from services.estimator.samples import load_samples
-    from services.tuned import online_settings
-
     s = load_samples(data)
     est = load_adaptive(task, None, OnlineConfig(**online_settings(task)))
     m = s.x.shape[1]
     targets, no_error = list(range(m)), np.zeros((m, s.x.shape[2]))
     chained = np.zeros(len(s), dtype=bool)
     chained[s.chained() + 1] = True                     # sample i continues the run of sample i - 1
-    errors = []
+    predicted = np.empty_like(s.x_dot)
     for i in range(len(s)):
         state = (s.x[i], s.ends_pos[i], s.ends_quat[i])
         if chained[i]:
             est.update(*state, targets, s.x_dot[i - 1], s.r_dot[i - 1], no_error, dt_s=s.dt_s)
         else:
             est.reset()
-        speed = float(np.linalg.norm(s.x_dot[i]))
-        if speed >= floor_m_s:
-            predicted = est.jacobian(*state, targets) @ s.r_dot[i]
-            errors.append(float(np.linalg.norm(s.x_dot[i].reshape(-1) - predicted)) / speed)
+        predicted[i] = (est.jacobian(*state, targets) @ s.r_dot[i]).reshape(s.x_dot.shape[1:])
+    errors, _ = relative_errors(s.x_dot, predicted, floor_m_s)
     return {"online_relative_error": float(np.mean(errors)), "online_median_relative_error": float(np.median(errors)),
             "online_updates_last_episode": est.update_count}
 

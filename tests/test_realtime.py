@@ -55,8 +55,8 @@ def test_a_loop_service_started_with_realtime_says_what_it_got(router, bus, tmp_
     try:
         assert bus.wait_alive("estimator", 60.0)
     finally:
-        # SCHED_FIFO is inherited by the session's threads: on 2 cores under the parallel suite its close
-        # has taken over 5 s (it logged "stopped", then was killed); it must still end by itself.
+        # 30 s, not 5: in a clean-clone CI (2 cores, the suite in parallel) it logged "stopped" and had not
+        # exited 5 s after SIGTERM, so it was killed; it must still end by itself.
         code = stop_process(proc, timeout_s=30.0)
         out = proc.stdout.read().decode(errors="replace")
     assert code == 0, out

@@ -8,9 +8,7 @@
 set -e
 T=results/tuning/transfer
 for o in 5005 5024; do
-  for t in 3d; do
-    [ -f $T/goals-$t-mujoco-random-$o.json ] || .venv/bin/dlo goals make --task $t --dlo random-$o --physics mujoco --count 30 --seed 0 --workers 1 --out $T/goals-$t-mujoco-random-$o.json
-  done
+  [ -f $T/goals-3d-mujoco-random-$o.json ] || .venv/bin/dlo goals make --task 3d --dlo random-$o --physics mujoco --count 30 --seed 0 --workers 1 --out $T/goals-3d-mujoco-random-$o.json
 done
 run() {  # task object name method flags...
   t=$1 o=$2 name=$3 method=$4; shift 4
