@@ -29,7 +29,7 @@ def tick_times_ms(task: str, method: str) -> tuple[list[float], list[float]]:
     import torch
 
     from schemas.tasks import task_spec
-    from services.controller.step import Sample
+    from services.core.sample import Sample
     from services.controller.validation import ObjectLimits, validate_goal
     from services.experiment.config import EvalConfig
     from services.experiment.runner import cached_goals, case_controller

@@ -7,8 +7,8 @@ tick acts), the raw chain, and this observer. With --realtime (the default) the 
 chain's get the same real-time scheduling (services/realtime.py), as `dlo up --realtime` gives the stack.
 
   latency:   robot_io puts a state -> the controller puts the command computed from it (its state_seq), by
-             the messages' stamp_ns (one host, one clock): the hop to the controller, its Jacobian query to
-             the estimator and back, and its work. (The same measured on arrival at this observer is printed
+             the messages' stamp_ns (one host, one clock): the hop to the controller, Ĵ (pushed by the
+             estimator as the state arrives, services/estimator/pusher.py; else queried), and its work. (The same measured on arrival at this observer is printed
              too; on 2 shared cores the observer often sees the state late, so it is not the figure of record.)
   jitter:    |interval between consecutive commands' stamps - 100 ms|.
   raw chain: the same hops with no work, in processes of their own: a raw robot publishes a payload of a
@@ -19,12 +19,14 @@ chain's get the same real-time scheduling (services/realtime.py), as `dlo up --r
              takes Ĵ and publishes its command), 25 ms after the raw chain's state: what a pushed Ĵ could reach.
 
   stages:    what each measured tick's stages took, as its ControllerStatus.stages says (the controller times
-             them): prepare (checks, sample, score, request), the Jacobian query (within it the estimator's own
-             work, as its reply's compute_ms says, and the rest: transport, scheduling, JSON), the law, the
+             them): prepare (checks, sample, score, request), Ĵ (the wait for the push of the tick's request,
+             the estimator's own work, as its compute_ms says, done before; or the query, and within it that work
+             and the rest: transport, scheduling, JSON), the law, the
              command's put; their sum against the tick's latency (state put -> command put, stamps): what is
              left is the state's hop to the controller, its wake-up and the pairing before the tick acts.
 
-Targets (issue 17): latency p99 <= 2 ms, jitter p99 <= 1 ms, latency p99 <= 1.5 x the raw chain's. Exit 1 when
+Targets (issue 27): latency p99 <= 2 ms, jitter p99 <= 1 ms; the ratio to the raw push chain (the floor of the
+loop's design, Ĵ pushed) and to the raw query chain printed beside them. Exit 1 when
 one is missed (each miss is printed as a MISSES line).
 
     .venv/bin/python bench/bench_controller.py [--ticks 600] [--no-realtime]
@@ -53,7 +55,6 @@ from services.realtime import Realtime, enter_realtime, keep_off_loop_cores
 RIG = "sim"
 TARGET_LATENCY_P99_S = 0.002
 TARGET_JITTER_P99_S = 0.001
-TARGET_RATIO_P99 = 1.5
 RAW = "dlo/bench/raw"
 RAW_STATE, RAW_JACOBIAN, RAW_COMMAND = f"{RAW}/state", f"{RAW}/jacobian", f"{RAW}/command"
 # the chain of a pushed Ĵ: the estimator takes the state and publishes Ĵ, the controller takes Ĵ and commands
@@ -241,9 +242,11 @@ def jitter(times: list[float], period_s: float = 0.1) -> list[float]:
 
 
 STAGES = (("prepare_ms", "prepare: checks, sample, score, request"),
-          ("query_ms", "query: request put -> reply decoded"),
+          ("query_ms", "Ĵ: the wait for its push, or the query"),
+          ("pushed_wait_ms", "  pushed: the wait for the push"),
+          ("queried_ms", "  queried: request put -> reply decoded"),
           ("estimator_ms", "  the estimator's own work (its compute_ms)"),
-          ("transport_ms", "  the rest: transport, scheduling, JSON"),
+          ("transport_ms", "  queried: the rest (transport, scheduling, JSON)"),
           ("law_ms", "law: GoalRun.decide"),
           ("publish_ms", "publish: VelocityCommand built and put"),
           ("sum_ms", "sum of the stages"),
@@ -269,8 +272,12 @@ def stage_table(statuses: list[ControllerStatus], acting: list[VelocityCommand],
         total = sum(timed)
         row = {"prepare_ms": st.prepare_ms, "query_ms": st.query_ms, "law_ms": st.law_ms,
                "publish_ms": st.publish_ms, "sum_ms": total}
-        if st.estimator_ms is not None:
-            row["estimator_ms"], row["transport_ms"] = st.estimator_ms, st.query_ms - st.estimator_ms
+        pushed = status.inputs.jacobian == "pushed"
+        row["pushed_wait_ms" if pushed else "queried_ms"] = st.query_ms
+        if st.estimator_ms is not None:  # pushed: the estimator worked before the tick waited
+            row["estimator_ms"] = st.estimator_ms
+            if not pushed:
+                row["transport_ms"] = st.query_ms - st.estimator_ms
         if status.tick_latency_s is not None:
             row["tick_latency_ms"] = status.tick_latency_s * 1000
         if c.state_seq in stamps:
@@ -305,6 +312,8 @@ def summarise(obs: Observer, ticks: int) -> dict:
             "push_latency": [(c - s) * 1e-9 for s, c in push_put],
             "own_latency": [s.tick_latency_s for s in mine if s.tick_latency_s is not None],
             "holding": [s.reason for s in mine if s.phase == "holding"],
+            "pushed": sum(1 for s in mine if s.inputs is not None and s.inputs.jacobian == "pushed"),
+            "queried": sum(1 for s in mine if s.inputs is not None and s.inputs.jacobian == "queried"),
             "stages": stage_table(mine, [c for _, c in acting], stamps),
             "nonzero": sum(1 for _, c in acting[:ticks + 1] if any(v != 0 for v in c.r_dot))}
 
@@ -328,7 +337,8 @@ def main() -> int:
     print(f"controller on wall clock with the twin, through the bus (router on loopback, peers; "
           f"{'--realtime' if args.realtime else 'normal scheduling'}; {os.cpu_count()} cores)")
     print(f"{r['ticks']} ticks of one goal, {r['nonzero']} non-zero commands, {len(r['holding'])} holding ticks"
-          + (f" (first: {r['holding'][0]})" if r["holding"] else ""))
+          + (f" (first: {r['holding'][0]})" if r["holding"] else "")
+          + f"; Ĵ pushed on {r['pushed']} ticks, queried on {r['queried']}")
     print(f"{'quantity':<46} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
     rows = [("latency state put -> command put", r["latency"]),
             ("tick jitter |command period - 100 ms|", r["jitter"]),
@@ -353,21 +363,23 @@ def main() -> int:
             if values:
                 print(f"{text:<46} {percentile(values, 50):8.2f} {percentile(values, 99):8.2f} {max(values):8.2f}")
         print("(percentiles of each row over the ticks: the rows' p50s need not add up)\n")
-    lat99, jit99, raw99 = (percentile(r[k], 99) for k in ("latency", "jitter", "raw_latency"))
+    lat99, jit99, raw99, push99 = (percentile(r[k], 99) for k in ("latency", "jitter", "raw_latency", "push_latency"))
     checks = [(f"latency p99 {lat99 * 1000:.2f} ms, target <= {TARGET_LATENCY_P99_S * 1000:g} ms",
                lat99 <= TARGET_LATENCY_P99_S, lat99 / TARGET_LATENCY_P99_S),
               (f"tick jitter p99 {jit99 * 1000:.2f} ms, target <= {TARGET_JITTER_P99_S * 1000:g} ms",
                jit99 <= TARGET_JITTER_P99_S, jit99 / TARGET_JITTER_P99_S),
-              (f"latency p99 against the raw chain's ({raw99 * 1000:.2f} ms): x{lat99 / raw99:.2f}, target <= "
-               f"x{TARGET_RATIO_P99:g}", lat99 / raw99 <= TARGET_RATIO_P99, lat99 / raw99 / TARGET_RATIO_P99)]
+              ]
     for text, met, ratio in checks:
         print(f"{text}: {verdict(met)} (ratio to target {ratio:.2f})")
+    print(f"latency p99 against the floor, the raw push chain's ({push99 * 1000:.2f} ms): x{lat99 / push99:.2f}; "
+          f"against the raw query chain's ({raw99 * 1000:.2f} ms): x{lat99 / raw99:.2f}")
     print(json.dumps({"latency_p50_ms": round(percentile(r["latency"], 50) * 1000, 3), "latency_p99_ms": round(lat99 * 1000, 3),
                       "jitter_p50_ms": round(percentile(r["jitter"], 50) * 1000, 3), "jitter_p99_ms": round(jit99 * 1000, 3),
                       "raw_latency_p50_ms": round(percentile(r["raw_latency"], 50) * 1000, 3),
                       "raw_latency_p99_ms": round(raw99 * 1000, 3),
                       "push_latency_p50_ms": round(percentile(r["push_latency"], 50) * 1000, 3),
-                      "push_latency_p99_ms": round(percentile(r["push_latency"], 99) * 1000, 3), "holding_ticks": len(r["holding"]),
+                      "push_latency_p99_ms": round(push99 * 1000, 3), "holding_ticks": len(r["holding"]),
+                      "pushed_ticks": r["pushed"], "queried_ticks": r["queried"],
                       "stages_p50_ms": {k: round(percentile(v, 50), 3) for k, v in stages.items() if v},
                       "stages_p99_ms": {k: round(percentile(v, 99), 3) for k, v in stages.items() if v},
                       "realtime": args.realtime}))

@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Annotated, ClassVar
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+
+ClockName = Literal["wall", "sim"]
+"""wall: real time, robot_io steps on its own 10 Hz schedule; sim: lockstep, one step per command (`--clock`)."""
+FeatureSource = Literal["twin", "vision"]
+"""Where the controller's features come from: the twin's ground truth or the camera (`--features`)."""
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 """A float that is neither NaN nor infinite."""

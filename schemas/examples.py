@@ -72,6 +72,14 @@ _FACTORIES: dict[type[m.Message], Callable[[int], m.Message]] = {
     m.JacobianReply: lambda i: m.JacobianReply(
         targets=_TARGETS, model_version="example", update_count=i,
         jacobian=[[0.1 * ((r + c + i) % 3) for c in range(_SPEC.n)] for r in range(len(_TARGETS) * _SPEC.l)]),
+    m.JacobianContext: lambda i: m.JacobianContext(
+        seq=i, task=TASK, goal_id="example", targets=_TARGETS, desired=_positions(i + 10)[:len(_TARGETS)],
+        prev=m.TickSample(positions=_positions(i), ends_pos=_ends(i)[0], ends_quat=_ends(i)[1], r_dot_applied=_r_dot(i),
+                          time_s=0.1 * i, step=i, state_step=i),
+        next_tick=i + 1, after_state_seq=i),
+    m.JacobianPush: lambda i: m.JacobianPush(seq=i, context_seq=i, state_seq=i + 1, features_seq=i + 1,
+                                             request=_FACTORIES[m.JacobianRequest](i + 1),
+                                             reply=_FACTORIES[m.JacobianReply](i + 1)),
     m.ControllerStatus: lambda i: m.ControllerStatus(phase="running", goal_id="example", task_error_m=0.1 / (i + 1),
                                                      elapsed_s=0.1 * i, tick=i, tick_period_s=0.1),
     m.CameraFrame: lambda i: m.CameraFrame(

@@ -51,6 +51,10 @@ CONTROLLER_STATUS = Key("controller/status", m.ControllerStatus, "controller pha
                         writers=("controller",))
 JACOBIAN = Key("estimator/jacobian", m.JacobianRequest, "queryable: Jacobian request, JacobianReply back", reply=m.JacobianReply,
                loop=True, writers=("estimator",), askers=("controller",))
+JACOBIAN_CONTEXT = Key("estimator/context", m.JacobianContext, "controller: what its next tick will ask besides the new "
+                       "state and features, and the push its last tick used", loop=True, writers=("controller",))
+JACOBIAN_PUSH = Key("estimator/push", m.JacobianPush, "estimator: Ĵ of the request the controller's next tick will make, "
+                    "put the moment its state and features arrive", realtime=True, loop=True, writers=("estimator",))
 JACOBIAN_REQUEST_LOG = Key("estimator/log/request", m.JacobianRequest, "estimator republishes every request it served",
                            writers=("estimator",))
 JACOBIAN_REPLY_LOG = Key("estimator/log/reply", m.JacobianReply, "estimator republishes every reply it sent",
@@ -82,7 +86,7 @@ from afar) unlocks a protective stop."""
 
 ALL_KEYS: tuple[Key, ...] = (
     FEATURES_TWIN, FEATURES_VISION, ROBOT_STATE, ROBOT_COMMAND, GOAL, GOAL_CANCEL, GOAL_RESPONSE, GOAL_OUTCOME,
-    CONTROLLER_STATUS, JACOBIAN, JACOBIAN_REQUEST_LOG, JACOBIAN_REPLY_LOG, CAMERA_FRAME, HEALTH,
+    CONTROLLER_STATUS, JACOBIAN, JACOBIAN_CONTEXT, JACOBIAN_PUSH, JACOBIAN_REQUEST_LOG, JACOBIAN_REPLY_LOG, CAMERA_FRAME, HEALTH,
     ROBOT_FAULT, ROBOT_CLEAR, ROBOT_UNLOCK, ROBOT_HOME, ROBOT_RESET, ROBOT_RESPONSE,
 )
 

@@ -6,7 +6,8 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas.base import MAX_DOF, MAX_FEATURES, MAX_INT64, Finite, Message, Point, Quat, Vec3, same_shape
+from schemas.base import (MAX_DOF, MAX_FEATURES, MAX_INT64, ClockName, FeatureSource, Finite, Message, Point, Quat, Vec3,
+                          same_shape)
 from schemas.paper import CONTROL_PERIOD_S, TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import TaskName, task_spec
 
@@ -20,7 +21,7 @@ class FeaturePositions(Message):
     """Positions of the m features along the object, from end 0 to end 1 (ground truth or vision)."""
 
     kind: Literal["dlo.FeaturePositions/v1"] = "dlo.FeaturePositions/v1"
-    source: Literal["twin", "vision"] = Field(description="twin: simulator ground truth; vision: detected in a camera frame")
+    source: FeatureSource = Field(description="twin: simulator ground truth; vision: detected in a camera frame")
     seq: int = Field(ge=0, description="counter of the publisher")
     step: int | None = Field(None, ge=0, description="twin control step this sample belongs to (lockstep)")
     sim_time_s: Finite | None = Field(None, description="simulated time of the sample, s (twin only)")
@@ -206,6 +207,15 @@ class JacobianRequest(Message):
                 raise ValueError(f"transition must have x_dot of {m} rows and r_dot of {spec.n}")
         return self
 
+    def asks_same(self, other: JacobianRequest) -> bool:
+        """The same question as `other`: every field equal but the publish times (its transition's too)."""
+        return _unstamped(self) == _unstamped(other)
+
+
+def _unstamped(message: Message) -> dict:
+    fields = {k: v for k, v in message.__dict__.items() if k != "stamp_ns"}
+    return {k: _unstamped(v) if isinstance(v, Message) else v for k, v in fields.items()}
+
 
 class JacobianReply(Message):
     kind: Literal["dlo.JacobianReply/v1"] = "dlo.JacobianReply/v1"
@@ -231,6 +241,58 @@ class JacobianReply(Message):
         return self
 
 
+class TickSample(BaseModel):
+    """What a controller tick acted on (services/core/sample.Sample, but the command): the next tick's transition
+    starts from it."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    positions: Positions = Field(description="all m features, m")
+    ends_pos: Ends
+    ends_quat: EndQuats
+    r_dot_applied: DofVector = Field(description="the velocity applied during the step that led to it")
+    time_s: Finite = Field(description="when the features were taken (wall: capture time; sim: sim time), s")
+    step: int | None = Field(None, ge=0, description="twin step of the features, if known")
+    state_step: int | None = Field(None, ge=0, description="twin step of the robot state, if known")
+
+
+class JacobianContext(Message):
+    """What the controller's next tick will ask the estimator besides the new state and features, put after every
+    tick: with it the estimator builds that request itself the moment the state arrives and pushes Ĵ
+    (JacobianPush); and which pushed answer the tick just used, so the estimator applies its online update."""
+
+    kind: Literal["dlo.JacobianContext/v1"] = "dlo.JacobianContext/v1"
+    seq: int = Field(ge=0, le=MAX_INT64, description="counts the contexts the controller put")
+    task: TaskName
+    goal_id: str = Field("", max_length=100, description="the running goal; empty: none runs (nothing to push)")
+    targets: list[Annotated[int, Field(ge=0, lt=MAX_FEATURES)]] = Field(default_factory=list, max_length=MAX_FEATURES)
+    desired: Positions = Field(default_factory=list, description="the goal's positions of the targets, in their order, m")
+    prev: TickSample | None = Field(None, description="where the next transition starts (None: no transition: a gap)")
+    online: bool = Field(True, description="the controller asks for the online update (ControllerConfig.online)")
+    online_below_m: Finite | None = Field(None, gt=0, description="... only while the task error is under this, m")
+    period_s: Finite = Field(CONTROL_PERIOD_S, gt=0, description="the control period, s")
+    clock: ClockName = "wall"
+    features_source: FeatureSource = "twin"
+    next_tick: int = Field(ge=0, description="the tick number the next tick's request carries")
+    after_state_seq: int | None = Field(None, ge=0, description="the state the last tick acted on: the next acts on a later one")
+    used_push: int | None = Field(None, ge=0, description="seq of the JacobianPush the last tick used (None: it queried, "
+                                                           "or asked nothing)")
+
+
+class JacobianPush(Message):
+    """Ĵ answered ahead of the query: the request the controller's tick will make (built by the estimator from the
+    context, the state and the features) and the reply `dlo estimator` gives it, its online update held until
+    the controller says it used it (JacobianContext.used_push)."""
+
+    kind: Literal["dlo.JacobianPush/v1"] = "dlo.JacobianPush/v1"
+    seq: int = Field(ge=0, le=MAX_INT64, description="counts the pushes")
+    context_seq: int = Field(ge=0, description="the JacobianContext it was built with")
+    state_seq: int = Field(ge=0, description="the EndEffectorState ...")
+    features_seq: int = Field(ge=0, description="... and the FeaturePositions it was built from")
+    request: JacobianRequest
+    reply: JacobianReply
+
+
 class TickInputs(BaseModel):
     """What one controller tick computed from, so that a recording can be re-run exactly (`dlo replay rerun`)."""
 
@@ -245,6 +307,8 @@ class TickInputs(BaseModel):
                     "no command computed), commanded (the control law computed a command)")
     command_seq: int | None = Field(None, ge=0, description="seq of the VelocityCommand computed this tick, if it "
                                                             "was sent (None: held or ended instead)")
+    jacobian: Literal["pushed", "queried"] | None = Field(
+        None, description="how the tick got Ĵ: the estimator's push of this very request, or the query (None: not asked)")
 
 
 class TickStages(BaseModel):
@@ -404,6 +468,7 @@ class RecordingGap(Message):
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
     FeaturePositions, EndEffectorState, VelocityCommand, GoalShape, GoalCancel, GoalResponse, GoalOutcome,
-    Transition, JacobianRequest, JacobianReply, ControllerStatus, CameraFrame, ServiceHealth, InvalidMessage,
+    Transition, JacobianRequest, JacobianReply, JacobianContext, JacobianPush, ControllerStatus, CameraFrame, ServiceHealth,
+    InvalidMessage,
     RobotFault, ClearFault, UnlockProtectiveStop, RobotRequest, RobotResponse, RecordingGap,
 )

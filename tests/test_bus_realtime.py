@@ -25,7 +25,7 @@ SLOW_SUBSCRIBER = textwrap.dedent("""\
 
 def test_the_control_topics_are_real_time_and_the_others_are_not():
     assert {k for k in keys.ALL_KEYS if k.realtime} == {keys.ROBOT_STATE, keys.ROBOT_COMMAND, keys.FEATURES_TWIN,
-                                                          keys.FEATURES_VISION, keys.CAMERA_FRAME}
+                                                          keys.FEATURES_VISION, keys.CAMERA_FRAME, keys.JACOBIAN_PUSH}
 
 
 def test_a_slow_subscriber_does_not_stretch_the_tick_period(router, bus):

@@ -12,7 +12,8 @@ from schemas.tasks import task_spec
 from services.controller.config import ControlLaw
 from services.controller.control_law import clip_norm, control_velocity, robust_pinv
 from services.core.bounds import axis_limits, bound_velocity, is_safe_command
-from services.controller.scoring import GoalScore, score_trajectory, target_error, task_error_norm
+from services.controller.scoring import GoalScore, score_trajectory
+from services.core.sample import target_error, task_error_norm
 from services.controller.validation import (GoalRejected, ObjectLimits, feature_arc_m, goal_id_of, observed_length_m,
                                             parse_goal, validate_goal)
 

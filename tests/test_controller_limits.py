@@ -11,7 +11,8 @@ from schemas.tasks import task_spec
 from services.controller.config import ControllerConfig
 from services.controller.control_law import robust_pinv
 from services.controller.limits_in_law import null_space, separation_rate_row, within_limits
-from services.controller.step import GoalStepper, Sample
+from services.controller.step import GoalStepper
+from services.core.sample import Sample
 from services.controller.twist import (TwistLimit, twist_rate_row, unwrapped_twist_rad, untwist_velocity,
                                        wrapped_twist_rad)
 from services.controller.validation import ObjectLimits, validate_goal

@@ -6,9 +6,9 @@ import numpy as np
 
 from schemas.examples import example
 from schemas.messages import EndEffectorState, FeaturePositions
-from services.controller.pairing import (SentCommands, StateHistory, capture_time_ns, commanded_for, measured_time_ns,
+from services.core.pairing import (SentCommands, StateHistory, capture_time_ns, commanded_for, measured_time_ns,
                                         nearest_state)
-from services.controller.step import Sample, transition
+from services.core.sample import Sample, transition
 
 T0_NS = 1_700_000_000_000_000_000
 MS = 1_000_000

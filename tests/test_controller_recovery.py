@@ -11,7 +11,8 @@ from schemas.tasks import task_spec
 from services.controller.approach import is_bent, loop_free_yaw_errors
 from services.controller.crossing import Crossing, crossing_targets, side_of_chord, turning_rad
 from services.controller.start_phase import ChordPose, StartPhase, start_velocity
-from services.controller.step import GoalStepper, Sample
+from services.controller.step import GoalStepper
+from services.core.sample import Sample
 from services.controller.stuck import StuckCheck, stalled, stuck_reason
 from services.controller.validation import ValidGoal
 from services.experiment.config import EvalConfig

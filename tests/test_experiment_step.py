@@ -7,7 +7,8 @@ import pytest
 
 from schemas.tasks import task_spec
 from services.controller.config import ControllerConfig
-from services.controller.step import GoalStepper, Sample, avoid_blocked, refused, transition
+from services.controller.step import GoalStepper, avoid_blocked, refused
+from services.core.sample import Sample, transition
 from services.controller.validation import ValidGoal
 from services.core.kinematics import quat_from_yaw
 

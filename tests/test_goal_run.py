@@ -9,7 +9,7 @@ import pytest
 from schemas.messages import GoalShape, JacobianReply
 from services.controller.config import ControllerConfig
 from services.controller.goal_run import NoCommand, start_goal
-from services.controller.step import Sample
+from services.core.sample import Sample
 from services.controller.validation import GoalRejected
 from services.core.kinematics import quat_from_yaw
 from services.core.rig_limits import SafetyLimits

@@ -91,5 +91,6 @@ def test_the_core_imports_no_bus_no_cli_and_no_service():
     core = ROOT / "services" / "core"
     wrong = {f"{path.relative_to(ROOT)}: {name}" for path in core.rglob("*.py") for name in imports_of(path)
              if not any(name == ok or name.startswith(ok + ".") for ok in CORE_MAY_IMPORT)
-             and name.split(".")[0] not in ("__future__", "base64", "dataclasses", "math", "typing")}
+             and name.split(".")[0] not in ("__future__", "base64", "collections", "dataclasses", "math", "threading",
+                                            "typing")}
     assert wrong == set()

@@ -56,6 +56,8 @@ def test_rerun_of_a_sim_goal_is_identical_and_a_changed_gain_differs_from_the_fi
     assert report["ticks"] > 50 and report["commands"] > 50
     assert report["max_command_diff"] == 0 and report["max_jacobian_diff"] == 0 and report["first_divergence"] is None
     assert report["goals"][0]["goal_id"] == "g0" and report["goals"][0]["stage_mismatches"] == 0
+    how = [s["message"]["inputs"]["jacobian"] for s in _statuses(sim_recording) if s["message"]["inputs"]]
+    assert how.count("pushed") > 0.8 * len(how), how  # the loop used the estimator's pushes, and re-runs the same
 
     # the gains of eq. 13 and of the start phase (the first stage of a planar goal), ten times smaller
     gains = tmp_path / "gains.json"
@@ -79,6 +81,8 @@ def test_rerun_of_a_wall_clock_goal_is_identical_too(tmp_path, goal_2d_file):
     assert same.returncode == 0, same.stdout + same.stderr
     report = json.loads(same.stdout)
     assert report["max_command_diff"] == 0 and report["max_jacobian_diff"] == 0 and report["first_divergence"] is None
+    how = [s["message"]["inputs"]["jacobian"] for s in _statuses(rec) if s["message"]["inputs"]]
+    assert how.count("pushed") > 0.8 * len(how), how  # the loop used the estimator's pushes, and re-runs the same
 
 
 def _statuses(rec):

@@ -109,7 +109,7 @@ def test_the_estimator_says_what_its_work_took_and_each_tick_carries_it_within_i
     bus.subscribe(keys.JACOBIAN_REPLY_LOG, replies.add)
     boxes = inboxes(bus)
     with estimator_thread(bus_config, bus, tmp_path / "estimator.npz"), \
-            controller_thread(bus_config, clock="sim", law={"alpha": 0.05}):
+            controller_thread(bus_config, clock="sim", law={"alpha": 0.05}, push_wait_s=0.0):  # every tick queries
         plant.start()
         far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
         assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted

@@ -9,7 +9,7 @@ import numpy as np
 
 from schemas.tasks import TaskSpec
 from services.baselines.mppi import MPPI, MPPIConfig
-from services.controller.step import Sample
+from services.core.sample import Sample
 from services.controller.validation import ValidGoal
 from services.envs.shape_control import velocity_bounds
 from services.core.rig_limits import twin_rig

@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from schemas.tasks import TaskName
-from services.controller.step import Sample
+from services.core.sample import Sample
 from services.controller.validation import ValidGoal
 
 FORMAT = "dlo.sac-actor/v1"

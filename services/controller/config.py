@@ -87,6 +87,9 @@ class ControllerConfig(BaseModel):
     features_wait_s: float = Field(0.02, ge=0, description="wall clock: wait this long for the features of a new state's step, s")
     estimator_timeout_s: float | None = Field(
         None, gt=0, description="a Jacobian query unanswered after this stops the motion, s (None: 0.05 wall, 1.0 sim)")
+    push_wait_s: float = Field(
+        0.01, ge=0, description="wait this long for the estimator's push of the tick's very request before querying "
+                                "it, s (0: always query); only while pushes arrive (services/estimator/pusher.py)")
     lockstep_timeout_s: float = Field(2.0, gt=0, description="sim clock: how long to wait for the state of a command, s")
     give_up_after_s: float = Field(10.0, gt=0, description="a goal that cannot act for this long (wall time) fails, s")
     dlo_length_m: float | None = Field(

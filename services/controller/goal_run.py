@@ -16,11 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.messages import GoalShape, JacobianReply, JacobianRequest
+from schemas.messages import GoalShape, JacobianContext, JacobianReply, JacobianRequest, TickSample
 from schemas.tasks import task_spec
 from services.controller.config import ControllerConfig, within_robot
-from services.controller.scoring import GoalScore, target_error, task_error_norm
-from services.controller.step import GoalStepper, Sample
+from services.controller.scoring import GoalScore
+from services.controller.step import GoalStepper
+from services.core.sample import Sample, target_error, task_error_norm
 from services.controller.validation import ObjectLimits, ValidGoal, validate_goal
 from services.core.bounds import is_safe_command
 from services.core.rig_limits import SafetyLimits
@@ -68,6 +69,19 @@ class GoalRun:
         if not is_safe_command(r_dot, self.stepper.bounds):
             raise NoCommand("control law produced an unsafe command; holding still")
         return r_dot
+
+    def context(self, **fields) -> JacobianContext:
+        """What the next tick will ask besides its state and features (services/estimator/pusher.py builds the
+        request from it); `fields`: the JacobianContext fields the caller keeps (seq, next_tick, used_push, ...)."""
+        prev = self.stepper.prev
+        if prev is not None:
+            prev = TickSample(positions=prev.positions.tolist(), ends_pos=prev.ends_pos.tolist(),
+                              ends_quat=prev.ends_quat.tolist(), r_dot_applied=prev.r_dot_applied.tolist(),
+                              time_s=prev.time_s, step=prev.step, state_step=prev.state_step)
+        return JacobianContext(task=self.cfg.task, goal_id=self.goal.goal_id, targets=list(self.goal.targets),
+                               desired=self.goal.desired.tolist(), prev=prev, online=self.cfg.online,
+                               online_below_m=self.cfg.online_below_m, period_s=self.cfg.period_s,
+                               clock=self.cfg.clock, features_source=self.cfg.features_source, **fields)
 
     def accept(self, sample: Sample) -> None:
         """The command went out: the next transition starts from `sample`."""

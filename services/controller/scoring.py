@@ -17,17 +17,6 @@ import numpy as np
 from schemas.paper import TIME_BUDGET_S, TOLERANCE_M
 
 
-def target_error(positions: np.ndarray, desired: np.ndarray, targets: list[int]) -> np.ndarray:
-    """Δxᶜ = xᶜ − xᶜ_desired, (|C|, l), m: current minus desired, for the target features in order."""
-    x = np.asarray(positions, dtype=float)
-    return x[list(targets)] - np.asarray(desired, dtype=float)
-
-
-def task_error_norm(delta: np.ndarray) -> float:
-    """Euclidean norm of the stacked target error, m."""
-    return float(np.linalg.norm(np.asarray(delta, dtype=float).reshape(-1)))
-
-
 @dataclass(frozen=True)
 class Score:
     success: bool

@@ -31,8 +31,8 @@ from pydantic import ValidationError
 from schemas import keys
 from schemas.keys import health_key
 from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositions, GoalCancel, GoalOutcome,
-                              GoalResponse, GoalShape, RobotRequest, ServiceHealth, TickInputs,
-                              TickStages, VelocityCommand)
+                              GoalResponse, GoalShape, JacobianContext, JacobianPush, JacobianReply, JacobianRequest,
+                              RobotRequest, ServiceHealth, TickInputs, TickStages, VelocityCommand)
 from schemas.tasks import task_spec
 from services.bus.lifecycle import Service
 from services.bus.typed import Invalid, Latest, decode
@@ -40,14 +40,17 @@ from services.controller.config import ControllerConfig
 from services.controller.goal_run import GoalRun, NoCommand, start_goal
 from services.core.rig_limits import SafetyLimits
 from services.core.bounds import is_safe_command
-from services.controller.step import Sample, sample_of
-from services.controller.pairing import SentCommands, StateHistory
+from services.core.sample import Sample, sample_of
+from services.core.pairing import SentCommands, StateHistory
 from services.rate_limit import RateLimit
 from services.controller.validation import GoalRejected, goal_id_of, observed_length_m, parse_goal
 
 
 ROBOT_IO_GRACE_S = 1.0
 """robot_io's liveliness token gone this long ends the goal, s."""
+PUSHES_LIVE_S = 2.0
+"""A tick waits for a pushed Ĵ only when a push arrived within this, s (an estimator that does not push costs
+nothing)."""
 
 
 def _ms_since(t0_ns: int) -> float:
@@ -102,6 +105,12 @@ class ControllerService:
         self.state: Latest[EndEffectorState] = b.latest(keys.ROBOT_STATE,
                                                         also=self.history.add if cfg.clock == "wall" else None)
         self.sent = SentCommands()  # what each state's command_seq commanded (pairing.py)
+        self.context_pub = b.publisher(keys.JACOBIAN_CONTEXT)
+        self.pushes: Latest[JacobianPush] = b.latest(keys.JACOBIAN_PUSH)
+        self.context_seq = 0
+        self._context_goal_id = ""  # of the last context put ("": none runs)
+        self._used_push: int | None = None  # the push the tick used, for the next context
+        self._context_sent = False  # this tick has put its context
         self._goal_rate = RateLimit(cfg.goals_per_s, cfg.goals_burst)
         b.subscribe(keys.GOAL, self._on_goal, on_invalid=self._on_bad_goal)
         b.subscribe(keys.GOAL_CANCEL, self._on_cancel)
@@ -413,6 +422,8 @@ class ControllerService:
                 self.phase, self.reason = "running", ""
                 run.core.accept(sample)
         if r_dot is not None:
+            if self.cfg.clock == "sim":  # the command steps the twin at once: the estimator needs this first
+                self._publish_context(next_tick=self.tick_count + 2)  # this tick's status takes tick_count + 1
             self._publish_command(r_dot, run.core.goal.goal_id, run.inputs, stages)
             run.inputs["command_seq"] = self.seq
             if self.cfg.clock == "sim":
@@ -440,7 +451,7 @@ class ControllerService:
         if run.start_time_s is None:
             run.start_time_s = now_s
         run.last_time_s = now_s
-        sample = sample_of(obs.state, obs.features, x, self.cfg, self.sent.applied_by(obs.state))
+        sample = sample_of(obs.state, obs.features, x, self.cfg.clock, self.cfg.period_s, self.sent.applied_by(obs.state))
         goal_time_s = now_s - run.start_time_s
         run.inputs = {"state_seq": state.seq, "features_seq": feats.seq, "goal_time_s": goal_time_s,
                       "reached": "scored"}
@@ -454,13 +465,10 @@ class ControllerService:
         run.inputs["reached"] = "queried"
         stages["prepare_ms"] = _ms_since(t0_ns)
         t_ns = time.perf_counter_ns()
-        reply = self.bus.query(keys.JACOBIAN, request, timeout_s=self.cfg.query_timeout_s)
-        stages["query_ms"] = _ms_since(t_ns)
-        if reply is None:
-            raise Hold(f"estimator: no reply within {self.cfg.query_timeout_s * 1000:.0f} ms "
-                       "(is `dlo estimator` running?)")
-        if isinstance(reply, Invalid):
-            raise Hold(f"estimator: bad reply: {reply.error}")
+        try:
+            reply = self._jacobian(run, request)
+        finally:
+            stages["query_ms"] = _ms_since(t_ns)
         stages["estimator_ms"] = reply.compute_ms
         t_ns = time.perf_counter_ns()
         try:
@@ -475,6 +483,46 @@ class ControllerService:
             self.log.info("goal %r: %s%s", goal.goal_id, run.logged_stage,
                           f" ({run.core.stepper.stage_reason})" if run.core.stepper.stage_reason else "")
         return r_dot, sample
+
+    def _jacobian(self, run: Run, request: JacobianRequest) -> JacobianReply:
+        """The estimator's answer to `request`: its push of this very request when one comes within push_wait_s
+        (while pushes arrive at all), else the query; run.inputs says which."""
+        wait_s, pushes = self.cfg.push_wait_s, self.pushes
+        if wait_s > 0 and pushes.received_mono_s is not None and time.monotonic() - pushes.received_mono_s < PUSHES_LIVE_S:
+            context = self.context_seq
+            push = pushes.wait_for(lambda p: p.context_seq == context and p.request.asks_same(request), wait_s)
+            if push is not None:
+                self._used_push = push.seq
+                run.inputs["jacobian"] = "pushed"
+                return push.reply
+        run.inputs["jacobian"] = "queried"
+        reply = self.bus.query(keys.JACOBIAN, request, timeout_s=self.cfg.query_timeout_s)
+        if reply is None:
+            raise Hold(f"estimator: no reply within {self.cfg.query_timeout_s * 1000:.0f} ms "
+                       "(is `dlo estimator` running?)")
+        if isinstance(reply, Invalid):
+            raise Hold(f"estimator: bad reply: {reply.error}")
+        return reply
+
+    def _publish_context(self, next_tick: int) -> None:
+        """What the next tick (number `next_tick`) will ask besides its state and features (JacobianContext), once
+        a tick of a goal: after its status on wall clock (the next state is a period away), before its command in
+        lockstep (the twin steps at once); and once when the goal ends. The estimator builds that request itself
+        and pushes Ĵ of it."""
+        self._context_sent = True
+        with self._lock:
+            run = self.run
+        if run is None and not self._context_goal_id:
+            return
+        self.context_seq += 1
+        used, self._used_push = self._used_push, None
+        fields = {"seq": self.context_seq, "next_tick": next_tick, "used_push": used}
+        if run is None:
+            context = JacobianContext(task=self.cfg.task, **fields)
+        else:
+            context = run.core.context(after_state_seq=(run.inputs or {}).get("state_seq", self._last_state_seq), **fields)
+        self._context_goal_id = context.goal_id
+        self.context_pub.put(context)
 
     def _goal_clock(self, obs: Observation) -> float:
         """Now, in the goal's clock: the twin's sim time in sim clock, wall time otherwise, s."""
@@ -527,3 +575,6 @@ class ControllerService:
                 inputs=TickInputs(**inputs) if inputs else None,
                 stages=TickStages(**stages) if stages else None)
         self.status_pub.put(status)
+        if not self._context_sent:
+            self._publish_context(next_tick=self.tick_count + 1)
+        self._context_sent = False

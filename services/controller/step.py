@@ -13,24 +13,21 @@ repeating the refused command forever (the state did not change, so eq. 13 would
 eq. 13 is solved again without the blocked directions (as at the object's other limits), so the other
 degrees of freedom take over what the blocked one would have done.
 
-No I/O: the service reads messages into a `Sample` and queries the estimator on the bus; the harness
+No I/O: the service reads messages into a `Sample` (services/core/sample.py) and queries the estimator on the bus; the harness
 builds the Sample from the twin and calls the estimator in process.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from schemas.messages import EndEffectorState, FeaturePositions, JacobianRequest, Transition
+from schemas.messages import JacobianRequest
 from schemas.tasks import TaskSpec
 from services.controller.config import ControllerConfig
 from services.core.bounds import bound_velocity
-from services.controller.pairing import capture_time_ns
 from services.controller.approach import is_bent, loop_free_yaw_errors
 from services.controller.crossing import crossing_targets, side_of_chord, turning_rad
-from services.controller.scoring import target_error, task_error_norm
+from services.core.sample import Sample, jacobian_request, target_error, task_error_norm
 from services.controller.start_phase import ChordPose, goal_chord_pose, start_velocity
 from services.controller.limits_in_law import separation_rate_row, within_limits
 from services.controller.stuck import stuck_reason
@@ -40,58 +37,6 @@ from services.core.pose_servo import end_poses_reached, pose_velocity, servo_vel
 from services.core.kinematics import yaw_from_quat
 
 _SIDES = {1: "left", -1: "right"}
-
-
-@dataclass(frozen=True)
-class Sample:
-    """What the controller knows at one tick."""
-
-    positions: np.ndarray      # (m, l) all features, m
-    ends_pos: np.ndarray       # (2, 3) m
-    ends_quat: np.ndarray      # (2, 4) x y z w
-    r_dot_applied: np.ndarray  # (n,) the velocity applied during the step that led here
-    time_s: float              # when the features were taken (sim time on the twin), s
-    step: int | None = None    # twin step of the features (lockstep), if known
-    state_step: int | None = None  # twin step of the robot state, if known
-    commanded: np.ndarray | None = None  # (n,) what had been commanded for the step that led here (None: the
-    #                                      stepper's last command, as in process without actuation delay)
-
-
-def sample_of(state: EndEffectorState, features: FeaturePositions, positions: np.ndarray, cfg: ControllerConfig,
-              commanded: np.ndarray | None = None) -> Sample:
-    """The tick's Sample from the messages it acts on, as the controller of `cfg` sees it (the service and
-    `dlo replay rerun` alike): on wall clock the features' time is their capture time (the state given is the
-    one of that instant: services/controller/pairing.py); in lockstep their sim time on the twin (or their
-    step × the period), else their stamp. `commanded`: the command of the state's command_seq
-    (pairing.SentCommands)."""
-    if cfg.clock == "wall":
-        time_s = capture_time_ns(features) * 1e-9
-    elif features.sim_time_s is not None:
-        time_s = float(features.sim_time_s)
-    elif features.step is not None:
-        time_s = features.step * cfg.period_s
-    else:
-        time_s = features.stamp_ns * 1e-9
-    return Sample(positions=positions, ends_pos=np.asarray(state.ends_pos, dtype=float),
-                  ends_quat=np.asarray(state.ends_quat, dtype=float),
-                  r_dot_applied=np.asarray(state.r_dot_applied, dtype=float), time_s=time_s, step=features.step,
-                  state_step=state.step, commanded=commanded)
-
-
-def transition(prev: Sample | None, cur: Sample, period_s: float) -> Transition | None:
-    """What happened over the last step: ẋ by finite difference of the features, ṙ as applied.
-
-    None when there is no contiguous previous sample: a step was missed, the state is not of the
-    features' step, or the time between them is not about one period."""
-    if prev is None:
-        return None
-    if prev.step is not None and cur.step is not None and (cur.step != prev.step + 1 or cur.state_step != cur.step):
-        return None
-    dt = cur.time_s - prev.time_s
-    if not 0.5 * period_s <= dt <= 1.5 * period_s or prev.positions.shape != cur.positions.shape:
-        return None
-    x_dot = (cur.positions - prev.positions) / dt
-    return Transition(x_dot=x_dot.tolist(), r_dot=cur.r_dot_applied.tolist(), dt_s=dt)
 
 
 def refused(command: np.ndarray | None, applied: np.ndarray) -> bool:
@@ -167,13 +112,8 @@ class GoalStepper:
 
     def request(self, sample: Sample, goal_id: str) -> JacobianRequest:
         """The estimator query of this tick: state, task error and the transition that led here."""
-        delta = self.task_error(sample)
-        near = self.cfg.online_below_m is None or float(np.linalg.norm(delta)) < self.cfg.online_below_m
-        return JacobianRequest(task=self.task.name, goal_id=goal_id, positions=sample.positions.tolist(),
-                               ends_pos=sample.ends_pos.tolist(), ends_quat=sample.ends_quat.tolist(),
-                               targets=self.goal.targets, task_error=delta.tolist(),
-                               transition=transition(self.prev, sample, self.cfg.period_s),
-                               online=self.cfg.online and near)
+        return jacobian_request(self.task.name, goal_id, self.goal.targets, self.goal.desired, self.prev, sample,
+                                self.cfg.period_s, self.cfg.online, self.cfg.online_below_m)
 
     def command(self, sample: Sample, jacobian: np.ndarray, elapsed_s: float) -> np.ndarray:
         """ṙ (n,) of this tick's stage: a manoeuvre or eq. 13 on Ĵᶜ; ValueError from the law."""

@@ -30,7 +30,8 @@ from gymnasium import spaces
 from schemas.paper import CONTROL_PERIOD_S, TIME_BUDGET_S, TOLERANCE_M
 from schemas.tasks import DEFAULT_FEATURES, task_spec
 from services.core.bounds import axis_limits
-from services.controller.scoring import GoalScore, task_error_norm
+from services.controller.scoring import GoalScore
+from services.core.sample import task_error_norm
 from services.core.rig_limits import twin_rig
 from services.robot_io.goals import MOTION_S, SETTLE_S, Goal, GoalsFile, drive_to_goal, load_goals
 from services.core.choices import DEFAULT_PHYSICS

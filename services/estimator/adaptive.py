@@ -11,6 +11,7 @@ rank-one weight update, which runs as torch's BLAS `addr_` on the same memory.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,25 @@ class OnlineConfig(BaseModel):
                                "(γ > 2 diverges); use inf for the paper's plain law")
 
 
+@dataclass(frozen=True)
+class PlannedUpdate:
+    """What eq. 14 does with one transition, computed and not yet applied (AdaptiveJacobian.apply): the
+    estimator's push answers with Ĵ as if applied and applies it only once the controller has used it."""
+
+    state_key: bytes | None
+    elapsed_s: float                    # the motion time since the reset once applied, s
+    skip_reason: str                    # why the weights do not change ("": they do)
+    rates: np.ndarray | None = None     # a of the rank-one step a θᵀ (m·n·l,)
+    theta: np.ndarray | None = None     # θ at the state (q,)
+    step_s: float = 0.0                 # the integration step, s
+    vec: np.ndarray | None = None       # Ŵθ at the state once applied
+    revision: int = 0                   # of the weights it was planned on
+
+    @property
+    def learns(self) -> bool:
+        return not self.skip_reason
+
+
 class AdaptiveJacobian:
     """Ĵ(φ) = Ŵ θ(φ) with Ŵ adapted online. Not thread-safe: one caller at a time."""
 
@@ -70,6 +90,7 @@ class AdaptiveJacobian:
         self._length_m = 0.0                     # object length estimate at the state
         self._scales = np.ones(self._n)          # s of J = J' diag(s) at the state (ones: plain J)
         self.last_skip_reason = ""
+        self._revision = 0  # counts every change of the weights (PlannedUpdate.revision)
         self.reset()
 
     @property
@@ -112,6 +133,7 @@ class AdaptiveJacobian:
         """Back to the offline weights; the hold-off starts again."""
         self._weights[...] = self._offline
         self._state_key = None
+        self._revision += 1
         self._update_count = 0
         self._elapsed_s = 0.0
         self.last_skip_reason = ""
@@ -122,6 +144,7 @@ class AdaptiveJacobian:
             raise ValueError(f"weights of shape {weights.shape}; this model has {self._weights.shape}")
         self._weights[...] = weights
         self._state_key = None
+        self._revision += 1
         self._update_count = int(update_count)
         self._elapsed_s = float(elapsed_s)
 
@@ -172,6 +195,15 @@ class AdaptiveJacobian:
         self._at(positions, ends_pos, ends_quat)
         return core.target_jacobian(core.unvec_jacobians(self._vec, self._m, self._l), targets) * self._scales
 
+    def jacobian_after(self, planned: PlannedUpdate | None, positions, ends_pos, ends_quat, targets) -> np.ndarray:
+        """Ĵ^c at the state as `planned` would leave it once applied (None: the weights as they are): the same
+        numbers as `apply` then `jacobian`, the weights untouched."""
+        if planned is None or planned.vec is None:
+            return self.jacobian(positions, ends_pos, ends_quat, targets)
+        targets = self._targets(targets)
+        self._at(positions, ends_pos, ends_quat)
+        return core.target_jacobian(core.unvec_jacobians(planned.vec, self._m, self._l), targets) * self._scales
+
     def update(self, positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error,
                dt_s: float = CONTROL_PERIOD_S) -> bool:
         """Apply eq. 14 for one transition; True when the weights changed (else `last_skip_reason` says why).
@@ -180,6 +212,13 @@ class AdaptiveJacobian:
         little in one step); x_dot (m, l) m/s of all features; r_dot (n,); task_error (|C|, l) m = current
         minus desired positions of the targets (zeros when unknown); dt_s the step, s.
         """
+        planned = self.plan_update(positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error, dt_s)
+        self.apply(planned)
+        return planned.learns
+
+    def plan_update(self, positions, ends_pos, ends_quat, targets, x_dot, r_dot, task_error,
+                    dt_s: float = CONTROL_PERIOD_S) -> PlannedUpdate:
+        """What `update` would do with this transition (arguments as there), computed and not applied."""
         targets = self._targets(targets)
         x_dot = np.asarray(x_dot, dtype=float)
         r_dot = np.asarray(r_dot, dtype=float)
@@ -192,30 +231,42 @@ class AdaptiveJacobian:
         self._at(positions, ends_pos, ends_quat)
         cfg = self.config
         moving = float(np.sqrt(r_dot @ r_dot)) >= cfg.min_r_dot
-        if moving:
-            self._elapsed_s += dt_s
+        elapsed_s = self._elapsed_s + dt_s if moving else self._elapsed_s
         if not cfg.enabled:
             reason = "online learning disabled"
         elif not moving:
             reason = "no end motion"
-        elif self._elapsed_s <= cfg.hold_off_s + 1e-9:
-            reason = f"hold-off: {self._elapsed_s:.1f} s of {cfg.hold_off_s:.1f} s since reset"
+        elif elapsed_s <= cfg.hold_off_s + 1e-9:
+            reason = f"hold-off: {elapsed_s:.1f} s of {cfg.hold_off_s:.1f} s since reset"
         elif not np.isfinite(task_error).all():
             reason = "non-finite task error"
         else:
             reason = core.transition_guard(x_dot, r_dot, self._length_m, cfg.max_speed_per_length_1_s, cfg.min_r_dot)
-        self.last_skip_reason = reason
         if reason:
-            return False
+            return PlannedUpdate(self._state_key, elapsed_s, reason, revision=self._revision)
         # eq. 14 acts on what the weights predict, J' (= J when unscaled), driven by ṙ' = diag(s) ṙ
         r_scaled = r_dot * self._scales
         J = core.unvec_jacobians(self._vec, self._m, self._l)
         a = core.online_update_rates(J, r_scaled, x_dot, task_error, targets, cfg.eta1, cfg.eta2).reshape(-1)
         step = core.online_step_s(self._theta, r_scaled, cfg.eta2, dt_s, cfg.max_step_gain)
-        self._w2_t.addr_(torch.from_numpy(a), torch.from_numpy(self._theta), alpha=step)
-        self._vec += (step * float(self._theta @ self._theta)) * a        # = Ŵ_new θ, exactly
+        vec = self._vec + (step * float(self._theta @ self._theta)) * a        # = Ŵ_new θ, exactly
+        return PlannedUpdate(self._state_key, elapsed_s, "", a, self._theta, step, vec, self._revision)
+
+    def apply(self, planned: PlannedUpdate) -> None:
+        """Make `planned` (of `plan_update`, on these weights: nothing applied since) happen."""
+        if planned.revision != self._revision:
+            raise ValueError("this update was planned on weights that have changed since")
+        self._elapsed_s = planned.elapsed_s
+        self.last_skip_reason = planned.skip_reason
+        if not planned.learns:
+            return
+        self._w2_t.addr_(torch.from_numpy(planned.rates), torch.from_numpy(planned.theta), alpha=planned.step_s)
+        if self._state_key == planned.state_key:
+            self._vec = planned.vec
+        else:
+            self._state_key = None
         self._update_count += 1
-        return True
+        self._revision += 1
 
 
 def load_adaptive(task: str, model_path: Path | str | None = None, config: OnlineConfig | None = None) -> AdaptiveJacobian:

@@ -1,6 +1,11 @@
 """The estimator's core behind the bus: a JacobianRequest in, a JacobianReply out, with the online update
 (eq. 14) before Ĵ^c, a reset to the offline weights on a new goal id, and the adapted weights in a state
 file. No bus inside: `dlo estimator` serves it, and the in-process harness and the replay's re-run call it.
+
+A pushed Ĵ (services/estimator/pusher.py) is answered ahead of the request: `speculate` computes the reply with
+its update planned, not applied; `commit` applies it once the controller says it used it, and a query of the
+same request gets that reply and applies it then. So the weights change once per request, whichever way it was
+answered, exactly as `handle` alone would change them.
 """
 
 from __future__ import annotations
@@ -12,7 +17,11 @@ import numpy as np
 
 from schemas.messages import JacobianReply, JacobianRequest
 from services.bus.typed import Invalid
-from services.estimator.adaptive import AdaptiveJacobian
+from services.estimator.adaptive import AdaptiveJacobian, PlannedUpdate
+
+
+MAX_PENDING = 4
+"""Speculated answers kept at once (a controller uses one of them per tick)."""
 
 
 class JacobianServer:
@@ -26,6 +35,7 @@ class JacobianServer:
         self.served = 0
         self.refused = 0
         self._lock = threading.Lock()
+        self._pending: dict[int, tuple[JacobianRequest, PlannedUpdate | None, JacobianReply]] = {}  # by push seq
         self._last: tuple[JacobianRequest, JacobianReply] | None = None  # the last request served and its reply
 
     def rehearse(self) -> None:
@@ -44,21 +54,79 @@ class JacobianServer:
         return JacobianReply(ok=False, error=error[:1000], model_version=self.est.version,
                              update_count=self.est.update_count)
 
+    def _check(self, request: JacobianRequest) -> str:
+        """Why this estimator cannot answer `request` ("": it can)."""
+        est = self.est
+        if request.task != est.task:
+            return f"this estimator serves task {est.task!r}, not {request.task!r}"
+        if len(request.positions) != est.m:
+            return f"{len(request.positions)} features; model {est.version} has m = {est.m}"
+        if not request.targets:
+            return "no target features"
+        return ""
+
     def handle(self, request: JacobianRequest | Invalid) -> JacobianReply:
         if isinstance(request, Invalid):
             return self._refuse(f"malformed request: {request.error}")
-        est = self.est
-        if request.task != est.task:
-            return self._refuse(f"this estimator serves task {est.task!r}, not {request.task!r}")
-        if len(request.positions) != est.m:
-            return self._refuse(f"{len(request.positions)} features; model {est.version} has m = {est.m}")
-        if not request.targets:
-            return self._refuse("no target features")
+        if why := self._check(request):
+            return self._refuse(why)
         with self._lock:
+            for seq, (pending, _, _) in self._pending.items():
+                if pending.asks_same(request):
+                    return self._commit(seq)
+            self._pending.clear()
             try:
                 return self._serve(request)
             except Exception as e:  # noqa: BLE001 - any bad input becomes an error reply, never a crash
                 return self._refuse(f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e))
+
+    def speculate(self, request: JacobianRequest, seq: int) -> JacobianReply | None:
+        """The reply `handle(request)` would give, its online update planned and kept pending under `seq` until
+        `commit(seq)` or a query asking the same (any other answer drops it); nothing changes now. None where
+        only a query may answer: a new goal (its reset), a request this estimator refuses, a state it fails on."""
+        if self._check(request) or request.goal_id != self.goal_id:
+            return None
+        est = self.est
+        with self._lock:
+            try:
+                state = (np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
+                         np.asarray(request.ends_quat, dtype=float))
+                planned, updated, skipped = None, False, ""
+                if request.online and request.transition is not None:
+                    t = request.transition
+                    task_error = request.task_error if request.task_error is not None else np.zeros((len(request.targets), est.l))
+                    planned = est.plan_update(*state, request.targets, t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
+                    updated, skipped = planned.learns, planned.skip_reason
+                J = est.jacobian_after(planned, *state, request.targets)
+            except Exception:  # noqa: BLE001 - the query of the same request gets the error reply
+                return None
+            if not np.isfinite(J).all():
+                return None
+            reply = self._reply(request, J, est.update_count + updated, updated, skipped, reset=False)
+            self._pending[seq] = (request, planned, reply)
+            while len(self._pending) > MAX_PENDING:
+                del self._pending[next(iter(self._pending))]
+            return reply
+
+    def commit(self, seq: int) -> tuple[JacobianRequest, JacobianReply] | None:
+        """Apply the speculated answer `seq` (the controller used it) and drop every other; the request and the
+        reply, or None when it is no longer pending (answered since, or dropped)."""
+        with self._lock:
+            if seq not in self._pending:
+                self._pending.clear()
+                return None
+            request = self._pending[seq][0]
+            return request, self._commit(seq)
+
+    def _commit(self, seq: int) -> JacobianReply:
+        request, planned, reply = self._pending.pop(seq)
+        self._pending.clear()
+        if planned is not None:
+            self.est.apply(planned)
+            self.dirty |= planned.learns
+        self.served += 1
+        self._last = (request, reply)
+        return reply
 
     def _serve(self, request: JacobianRequest) -> JacobianReply:
         est = self.est
@@ -81,12 +149,16 @@ class JacobianServer:
         if not np.isfinite(J).all():
             raise ValueError("the Jacobian is not finite at this state")
         self.served += 1
-        # 1e-7 (m/s)/(m/s) is far below the model's accuracy and halves the reply's JSON
-        reply = JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(), model_version=est.version,
-                              update_count=est.update_count, updated=updated, update_skipped=skipped[:500], reset=reset,
-                              tick=request.tick)
+        reply = self._reply(request, J, est.update_count, updated, skipped, reset)
         self._last = (request, reply)
         return reply
+
+    def _reply(self, request: JacobianRequest, J: np.ndarray, update_count: int, updated: bool, skipped: str,
+               reset: bool) -> JacobianReply:
+        # 1e-7 (m/s)/(m/s) is far below the model's accuracy and halves the reply's JSON
+        return JacobianReply(targets=list(request.targets), jacobian=np.round(J, 7).tolist(),
+                             model_version=self.est.version, update_count=update_count, updated=updated,
+                             update_skipped=skipped[:500], reset=reset, tick=request.tick)
 
     # --- the state file -------------------------------------------------------------------------------
     def save(self, path: Path) -> None:

@@ -1,4 +1,6 @@
-"""The estimator service: answers JacobianRequest with JacobianReply on the JACOBIAN queryable.
+"""The estimator service: answers JacobianRequest with JacobianReply on the JACOBIAN queryable, and (`push`) puts
+Ĵ of the controller's next request on JACOBIAN_PUSH the moment its state and features arrive
+(services/estimator/pusher.py).
 
 The answers are services/estimator/jacobian_server.py's (the online update, then Ĵ^c; resets on a new goal
 id); this shell times each answer (JacobianReply.compute_ms), republishes every request and reply for the
@@ -18,13 +20,15 @@ from pydantic import BaseModel, Field
 
 from schemas import keys
 from schemas.base import settings_record
-from schemas.messages import JacobianReply, JacobianRequest
+from schemas.messages import EndEffectorState, FeaturePositions, JacobianContext, JacobianReply, JacobianRequest
 from schemas.tasks import TaskName
 from services.bus.config import BusConfig
 from services.bus.lifecycle import run_service
 from services.bus.typed import Invalid
+from services.core.choices import FEATURE_SOURCES
 from services.estimator.adaptive import OnlineConfig, load_adaptive
 from services.estimator.jacobian_server import JacobianServer
+from services.estimator.pusher import Pusher
 from services.realtime import Realtime, Rehearsal
 
 
@@ -51,6 +55,8 @@ class EstimatorConfig(BaseModel):
                                                       "$XDG_STATE_HOME/dlo/estimator-<rig>-<task>.npz")
     resume: bool = Field(True, description="start from the state file when it belongs to the same model")
     save_period_s: float = Field(10.0, gt=0, description="save the adapted weights this often when they changed, s")
+    push: bool = Field(True, description="build the controller's next request from its context, the robot state and "
+                                         "the features, and put Ĵ of it before it is asked (the query stays the fallback)")
     service_name: str = "estimator"
 
 
@@ -97,6 +103,36 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
         logger = threading.Thread(target=publish_logs, name="estimator-logs")
         logger.start()
         threading.Thread(target=rehearsal.run, args=(svc.stop,), name="estimator-rehearsal", daemon=True).start()
+        if cfg.push:
+            pusher = Pusher(server)
+            push_pub = svc.bus.publisher(keys.JACOBIAN_PUSH)
+
+            def push() -> None:
+                pushed = pusher.push()
+                if pushed is not None:
+                    push_pub.put(pushed)
+                    rehearsal.arrived(time.monotonic())
+
+            def on_context(context: JacobianContext) -> None:
+                if (used := pusher.on_context(context)) is not None:
+                    to_log.put(used)
+                elif context.used_push is not None:
+                    svc.log.warning("the controller used push %d, which is no longer pending: its update is lost",
+                                    context.used_push)
+                push()
+
+            def on_state(state: EndEffectorState) -> None:
+                pusher.on_state(state)
+                push()
+
+            def on_features(features: FeaturePositions) -> None:
+                pusher.on_features(features)
+                push()
+
+            svc.bus.subscribe(keys.JACOBIAN_CONTEXT, on_context)
+            svc.bus.subscribe(keys.ROBOT_STATE, on_state)
+            for source in FEATURE_SOURCES:
+                svc.bus.subscribe(keys.features_key(source), on_features)
         try:
             svc.bus.queryable(keys.JACOBIAN, served, after=logged)
             # liveliness and health only once the queryable answers; the settings let a replay re-run this estimator
@@ -110,5 +146,6 @@ def serve(cfg: EstimatorConfig, bus_config: BusConfig, stop: threading.Event | N
             to_log.put(None)
             logger.join()
             server.save(state_file)
-            svc.log.info("saved %s (%d served, %d refused, %d updates)", state_file, server.served,
-                         server.refused, est.update_count)
+            svc.log.info("saved %s (%d served, %d refused, %d updates; %d pushed, %d of them used)", state_file,
+                         server.served, server.refused, est.update_count, pusher.pushed if cfg.push else 0,
+                         pusher.used if cfg.push else 0)

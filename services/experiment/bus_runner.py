@@ -23,7 +23,8 @@ from schemas import keys
 from schemas.messages import EndEffectorState, FeaturePositions, GoalOutcome, GoalResponse, JacobianReply
 from services.bus import Bus, BusConfig
 from services.bus.inbox import Inbox
-from services.controller.scoring import score_trajectory, target_error, task_error_norm
+from services.controller.scoring import score_trajectory
+from services.core.sample import target_error, task_error_norm
 from services.estimator.adaptive import OnlineConfig
 from services.experiment.config import EvalConfig
 from services.experiment.runner import bend_sign, last_window

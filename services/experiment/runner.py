@@ -25,7 +25,7 @@ import numpy as np
 from schemas.tasks import task_spec
 from services.controller.goal_run import GoalRun, NoCommand, start_goal
 from services.controller.scoring import score_trajectory
-from services.controller.step import Sample
+from services.core.sample import Sample
 from services.controller.validation import GoalRejected
 from services.experiment.config import END_TO_END, EvalConfig
 from services.experiment.realism import DelayLine, seen_features

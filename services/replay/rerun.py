@@ -33,8 +33,8 @@ from schemas.messages import (ControllerStatus, EndEffectorState, FeaturePositio
 from services.controller.config import ControllerConfig
 from services.controller.goal_run import GoalRun, NoCommand, start_goal
 from services.core.rig_limits import SafetyLimits
-from services.controller.pairing import commanded_for
-from services.controller.step import sample_of
+from services.core.pairing import commanded_for
+from services.core.sample import sample_of
 from services.controller.validation import GoalRejected
 from services.recorder.typed import typed_records
 from services.tuned import controller_settings, merged
@@ -339,7 +339,8 @@ def _tick(run: _Rerun, current, status: ControllerStatus, log_time_ns: int, stat
     goal.ticks += 1
     t = inputs.goal_time_s
     applied = lambda seq: getattr(commands.near(seq, log_time_ns), "r_dot", None)  # noqa: E731
-    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg, commanded_for(state, applied))
+    sample = sample_of(state, feats, np.asarray(feats.positions, dtype=float), cfg.clock, cfg.period_s,
+                       commanded_for(state, applied))
     ended = core.observe(t, sample.positions)
     if ended != (inputs.reached == "scored"):
         goal.decision_mismatches += 1
