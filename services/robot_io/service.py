@@ -266,9 +266,9 @@ class RobotIO:
         self.seq += 1
 
     def _send(self, msg: EndEffectorState, features: FeaturePositions | None) -> None:
-        self.state_pub.put(msg)
-        if features is not None:
+        if features is not None:  # first: whoever acts on the state finds its features already there
             self.features_pub.put(features)
+        self.state_pub.put(msg)
         self._last = (msg, features)
 
     def apply(self, r_dot: np.ndarray, duration_s: float, command_seq: int | None,
