@@ -92,7 +92,7 @@ ALL_KEYS: tuple[Key, ...] = (
 
 
 ACTING_KEYS: tuple[Key, ...] = (ROBOT_COMMAND, ROBOT_STATE, FEATURES_TWIN, FEATURES_VISION, GOAL, GOAL_CANCEL,
-                                ROBOT_HOME, ROBOT_RESET)
+                                ROBOT_HOME, ROBOT_RESET, JACOBIAN_CONTEXT, JACOBIAN_PUSH)
 """What a running loop acts on: `dlo replay play` puts none of them onto a running rig unless told so by name."""
 
 

@@ -8,8 +8,8 @@ dlo/<rig>/...); a payload the recorder kept as invalid (topic invalid/<key>) goe
 received, on its key. Every put blocks rather than drops, so a subscriber gets every message, in order.
 
 Onto a rig that is running (a service's liveliness token is there), the keys its loop acts on (commands,
-states, features, goals, home, reset: schemas.keys.ACTING_KEYS) are refused unless allowed by name
-(`refused_on_live`): a recording played by mistake must not move a robot or steer a controller.
+states, features, goals, home, reset, the Jacobian context and pushes: schemas.keys.ACTING_KEYS) are refused
+unless allowed by name (`refused_on_live`): a recording played by mistake must not move a robot or steer a controller.
 """
 
 from __future__ import annotations
