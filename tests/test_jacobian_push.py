@@ -181,3 +181,20 @@ def test_the_loop_uses_the_pushed_jacobian_and_the_estimator_learns_once_per_tic
     logged = sorted((r for r in replies.items if min(ticks) <= r.tick <= max(ticks)), key=lambda r: r.tick)
     assert len({r.tick for r in logged}) == len(logged)  # one answer a tick
     assert sum(r.updated for r in logged) == logged[-1].update_count > 10  # each tick's update applied once
+
+
+@pytest.mark.stack
+def test_an_estimator_that_does_not_push_is_queried_every_tick(bus_config, bus, tmp_path):
+    plant, _ = make_plant(bus, "sim")
+    plant.estimator.undeclare()
+    pushes = Inbox()
+    bus.subscribe(keys.JACOBIAN_PUSH, pushes.add)
+    boxes = inboxes(bus)
+    with estimator_thread(bus_config, bus, tmp_path / "estimator.npz", push=False), \
+            controller_thread(bus_config, clock="sim", law={"alpha": 0.05}):
+        plant.start()
+        far = plant.x.reshape(8, 2) + np.array([0.0, 0.3])
+        assert send(bus, GoalShape(goal_id="far", positions=far.tolist()), boxes, "far").accepted
+        acting = acting_statuses(boxes, "far", 15, 60.0)
+    plant.close()
+    assert [s.inputs.jacobian for s in acting] == ["queried"] * len(acting) and not pushes.items

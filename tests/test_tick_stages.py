@@ -79,11 +79,11 @@ def test_acting_ticks_carry_every_stage_within_their_latency_and_holds_what_they
 
 
 @contextlib.contextmanager
-def estimator_thread(bus_config, bus, state_file):
-    """The estimator service (services/estimator/service.py serve, the shipped 2D model) on its own session,
-    in a thread of this process, until the block ends."""
+def estimator_thread(bus_config, bus, state_file, **overrides):
+    """The estimator service (services/estimator/service.py serve, the shipped 2D model; EstimatorConfig
+    `overrides`) on its own session, in a thread of this process, until the block ends."""
     stop, errors = threading.Event(), []
-    cfg = EstimatorConfig(task="2d", state_file=state_file, resume=False)
+    cfg = EstimatorConfig(**{"task": "2d", "state_file": state_file, "resume": False, **overrides})
 
     def main():
         try:

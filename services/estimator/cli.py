@@ -290,15 +290,19 @@ def models_build(tasks, data_dir, out_dir, samples_per_dlo, test_samples, seed, 
               help="Shorten an update that would remove more than this share of the approximation error at a "
                    "fixed state (inf: the paper's plain law; > 2 diverges) [the reported setting: 0.1].")
 @click.option("--save-period-s", type=float, default=10.0, show_default=True)
+@click.option("--no-push", is_flag=True, help="Answer only when asked: put no Ĵ ahead of the controller's query.")
 @realtime_option
 @bus_options
 def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline, eta1, eta2, hold_off_s,
-              max_step_gain, save_period_s, realtime, bus_config):
+              max_step_gain, save_period_s, no_push, realtime, bus_config):
     """Serve Jacobians: JacobianRequest -> JacobianReply on dlo/<rig>/estimator/jacobian.
 
     Learns online from each request's transition (eq. 14), resets on a new goal id, republishes requests
     and replies on dlo/<rig>/estimator/log/{request,reply}, saves the adapted weights periodically and
-    on exit, and resumes them on the next start.
+    on exit, and resumes them on the next start. Unless --no-push, it also builds the controller's next
+    request itself (from the controller's dlo/<rig>/estimator/context, the robot state and the features) and
+    puts Ĵ of it on dlo/<rig>/estimator/push the moment they arrive; the controller uses it when it asks
+    exactly that, and queries otherwise.
 
     \b
     Examples:
@@ -316,7 +320,7 @@ def estimator(task, model_path, state_file, no_resume, keep_on_new_goal, offline
                          {"offline": "enabled", "eta1": "eta1", "eta2": "eta2", "hold_off_s": "hold_off_s",
                           "max_step_gain": "max_step_gain"})
     cfg = EstimatorConfig(task=task, model_path=model_path, state_file=state_file, resume=not no_resume,
-                          reset_on_new_goal=not keep_on_new_goal, save_period_s=save_period_s,
+                          reset_on_new_goal=not keep_on_new_goal, save_period_s=save_period_s, push=not no_push,
                           online=OnlineConfig(**{**online_settings(task), **rates}))
     try:
         serve(cfg, bus_config, realtime=Realtime() if realtime else None)
