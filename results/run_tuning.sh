@@ -50,3 +50,13 @@ for o in ood-5149 ood-5038; do
   .venv/bin/dlo eval --task 3d --method ours --goals results/tuning/goals-3d-$o.json --sequence --quiet \
     --config results/tuning/3d-refusals-blocked-only.json --out results/tuning/3d-sequence-$o-blocked-only
 done
+
+# Re-made with their cases (issue 26: every run commits cases.jsonl): the runs above whose full output went to
+# /tmp/tune, each from its recorded parameters (--config its summary.json, which the re-made summary keeps) on the
+# committed goals. Successes, task times and failed goals as committed; the errors from the 13th digit on (made on
+# another processor before the kernels were pinned, services/kernels.py).
+for run in 2d-offline 2d-ours-eta50 2d-ours-eta200; do
+  method=$(python3 -c "import json; print(json.load(open('results/tuning/$run/summary.json'))['method'])")
+  .venv/bin/dlo eval --task 2d --method $method --goals results/tuning/goals-2d.json --config results/tuning/$run/summary.json \
+    --workers 1 --quiet --out results/tuning/$run
+done
