@@ -28,3 +28,18 @@ for physics in pybullet mujoco; do
     printf '%s on %s: ' $model $physics; .venv/bin/dlo model eval --task 2d --model $model --data data/test-2d-$physics-3k.npz
   done
 done > results/reverse-2d/model-error.txt
+# The 3D reverse, the same way (each eval from the straight start on Table II's 3D goals, today's settings), and the
+# shipped model on the same goals with the same settings beside it.
+.venv/bin/dlo models build --task 3d --physics mujoco --workers 1 --out-dir results/reverse-3d
+for method in ours ours-offline; do
+  .venv/bin/dlo eval --task 3d --method $method --goals results/goals-3d.json --model results/reverse-3d/rbfn-3d-mujoco.pt --workers 1 --quiet --out results/reverse-3d/$method
+done
+for physics in pybullet mujoco; do
+  .venv/bin/dlo collect --task 3d --dlo test --samples-per-dlo 3000 --seed 1 --physics $physics --workers 1 --out data/test-3d-$physics-3k.npz
+done
+for physics in pybullet mujoco; do
+  for model in services/estimator/models/rbfn-3d.pt results/reverse-3d/rbfn-3d-mujoco.pt; do
+    printf '%s on %s: ' $model $physics; .venv/bin/dlo model eval --task 3d --model $model --data data/test-3d-$physics-3k.npz
+  done
+done > results/reverse-3d/model-error.txt
+.venv/bin/dlo eval --task 3d --method ours --goals results/goals-3d.json --workers 1 --quiet --out results/reverse-3d/shipped-ours
