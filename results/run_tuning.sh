@@ -60,9 +60,9 @@ for run in 2d-offline 2d-ours-eta50 2d-ours-eta200; do
   .venv/bin/dlo eval --task 2d --method $method --goals results/tuning/goals-2d.json --config results/tuning/$run/summary.json \
     --workers 1 --quiet --out results/tuning/$run
 done
-# The 3D ones the same way on results/tuning/goals-3d.json (3d-offline, 3d-ours-eta500 and the 3D damping runs not
+# The 3D ones the same way on results/tuning/goals-3d.json (3d-offline and the 3D damping runs not
 # yet: about 10-30 min each at one worker).
-for run in 3d-ours-paper 3d-ours-always 3d-ours-below 3d-ours-eta200; do
+for run in 3d-ours-paper 3d-ours-always 3d-ours-below 3d-ours-eta200 3d-ours-eta500; do
   method=$(python3 -c "import json; print(json.load(open('results/tuning/$run/summary.json'))['method'])")
   .venv/bin/dlo eval --task 3d --method $method --goals results/tuning/goals-3d.json --config results/tuning/$run/summary.json \
     --workers 1 --quiet --out results/tuning/$run
