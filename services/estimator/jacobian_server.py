@@ -86,23 +86,15 @@ class JacobianServer:
         only a query may answer: a new goal (its reset), a request this estimator refuses, a state it fails on."""
         if self._check(request) or request.goal_id != self.goal_id:
             return None
-        est = self.est
         with self._lock:
             try:
-                state = (np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
-                         np.asarray(request.ends_quat, dtype=float))
-                planned, updated, skipped = None, False, ""
-                if request.online and request.transition is not None:
-                    t = request.transition
-                    task_error = request.task_error if request.task_error is not None else np.zeros((len(request.targets), est.l))
-                    planned = est.plan_update(*state, request.targets, t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
-                    updated, skipped = planned.learns, planned.skip_reason
-                J = est.jacobian_after(planned, *state, request.targets)
+                planned, J = self._answer(request)
             except Exception:  # noqa: BLE001 - the query of the same request gets the error reply
                 return None
             if not np.isfinite(J).all():
                 return None
-            reply = self._reply(request, J, est.update_count + updated, updated, skipped, reset=False)
+            updated, skipped = (planned.learns, planned.skip_reason) if planned else (False, "")
+            reply = self._reply(request, J, self.est.update_count + updated, updated, skipped, reset=False)
             self._pending[seq] = (request, planned, reply)
             while len(self._pending) > MAX_PENDING:
                 del self._pending[next(iter(self._pending))]
@@ -136,22 +128,31 @@ class JacobianServer:
                 est.reset()
                 reset = self.dirty = True
             self.goal_id = request.goal_id
+        planned, J = self._answer(request)
         updated, skipped = False, ""
-        state = (np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
-                 np.asarray(request.ends_quat, dtype=float))
-        if request.online and request.transition is not None:
-            t = request.transition
-            task_error = request.task_error if request.task_error is not None else np.zeros((len(request.targets), est.l))
-            updated = est.update(*state, request.targets, t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
-            skipped = "" if updated else est.last_skip_reason
+        if planned is not None:
+            est.apply(planned)
+            updated, skipped = planned.learns, planned.skip_reason
             self.dirty |= updated
-        J = est.jacobian(*state, request.targets)
         if not np.isfinite(J).all():
             raise ValueError("the Jacobian is not finite at this state")
         self.served += 1
         reply = self._reply(request, J, est.update_count, updated, skipped, reset)
         self._last = (request, reply)
         return reply
+
+    def _answer(self, request: JacobianRequest) -> tuple[PlannedUpdate | None, np.ndarray]:
+        """The online update `request` asks for, planned (None: it asks for none), and Ĵ^c as that update leaves
+        it; the weights untouched (caller holds the lock)."""
+        est = self.est
+        state = (np.asarray(request.positions, dtype=float), np.asarray(request.ends_pos, dtype=float),
+                 np.asarray(request.ends_quat, dtype=float))
+        planned = None
+        if request.online and request.transition is not None:
+            t = request.transition
+            task_error = request.task_error if request.task_error is not None else np.zeros((len(request.targets), est.l))
+            planned = est.plan_update(*state, request.targets, t.x_dot, t.r_dot, task_error, dt_s=t.dt_s)
+        return planned, est.jacobian_after(planned, *state, request.targets)
 
     def _reply(self, request: JacobianRequest, J: np.ndarray, update_count: int, updated: bool, skipped: str,
                reset: bool) -> JacobianReply:
